@@ -1,0 +1,1 @@
+"""Checked IR -> FitProblem: JAX distance kernels, surface sampling, CAD (lazy build123d)."""

@@ -1,0 +1,87 @@
+"""Resolved parts <-> canonical primitive dictionaries (result.json's `primitive`), numpy only.
+
+All values are SI and in the cloud's own coordinates. The same dictionaries drive CAD export.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from genfit.compiler.sdf import LAYOUT
+
+
+def _l(v) -> list[float]:
+    return [float(x) for x in np.asarray(v, float).reshape(-1)]
+
+
+def to_json(kind: str, R, t, p) -> dict:
+    R, t, p = np.asarray(R, float), np.asarray(t, float), np.asarray(p, float)
+    x, z = R[:, 0], R[:, 2]
+    v = dict(zip(LAYOUT[kind], p.tolist()))
+    if kind == "plane":
+        return {"type": "plane", "point": _l(t), "normal": _l(z)}
+    if kind == "rectangle":
+        return {"type": "rectangle", "center": _l(t), "normal": _l(z), "xdir": _l(x),
+                "size": [v["sx"], v["sy"]]}
+    if kind == "disc":
+        return {"type": "disc", "center": _l(t), "normal": _l(z), "radius": v["radius"]}
+    if kind == "box":
+        return {"type": "box", "center": _l(t), "size": [v["sx"], v["sy"], v["sz"]],
+                "rotation": [_l(row) for row in R]}
+    if kind == "cylinder":
+        return {"type": "cylinder", "base": _l(t), "axis": _l(z), "radius": v["radius"],
+                "height": v["height"], "caps": bool(v["caps"] > 0.5)}
+    if kind == "cone":
+        r0, r1, h = v["radius"], v["top"], v["height"]
+        slope = (r0 - r1) / h if h > 0 else 0.0
+        apex = t + z * (r0 / slope) if slope > 0 else None
+        return {"type": "cone", "base": _l(t), "axis": _l(z), "radius": r0, "top_radius": r1,
+                "height": h, "half_angle": math.atan2(r0 - r1, h) if h > 0 else 0.0,
+                "apex": _l(apex) if apex is not None else None, "caps": bool(v["caps"] > 0.5)}
+    if kind == "sphere":
+        return {"type": "sphere", "center": _l(t), "radius": v["radius"]}
+    if kind == "torus":
+        return {"type": "torus", "center": _l(t), "axis": _l(z), "major_radius": v["major"],
+                "minor_radius": v["minor"]}
+    raise KeyError(kind)
+
+
+def _frame_from_z(z):
+    z = np.asarray(z, float)
+    z = z / np.linalg.norm(z)
+    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
+    return _frame_zx(z, helper)
+
+
+def _frame_zx(z, x):
+    z = np.asarray(z, float) / np.linalg.norm(z)
+    x = np.asarray(x, float)
+    x = x - (x @ z) * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def from_json(d: dict) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+    """Canonical dictionary -> (kind, R, t, packed parameters)."""
+    k = d["type"]
+    if k == "plane":
+        return k, _frame_from_z(d["normal"]), np.asarray(d["point"], float), np.zeros(0)
+    if k == "rectangle":
+        return k, _frame_zx(d["normal"], d["xdir"]), np.asarray(d["center"], float), np.asarray(d["size"], float)
+    if k == "disc":
+        return k, _frame_from_z(d["normal"]), np.asarray(d["center"], float), np.array([d["radius"]])
+    if k == "box":
+        return k, np.asarray(d["rotation"], float), np.asarray(d["center"], float), np.asarray(d["size"], float)
+    if k == "cylinder":
+        return k, _frame_from_z(d["axis"]), np.asarray(d["base"], float), \
+            np.array([d["radius"], d["height"], float(d.get("caps", True))])
+    if k == "cone":
+        return k, _frame_from_z(d["axis"]), np.asarray(d["base"], float), \
+            np.array([d["radius"], d["top_radius"], d["height"], float(d.get("caps", True))])
+    if k == "sphere":
+        return k, np.eye(3), np.asarray(d["center"], float), np.array([d["radius"]])
+    if k == "torus":
+        return k, _frame_from_z(d["axis"]), np.asarray(d["center"], float), \
+            np.array([d["major_radius"], d["minor_radius"]])
+    raise KeyError(k)

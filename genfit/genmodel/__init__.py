@@ -1,0 +1,1 @@
+"""The model IR (frozen dataclasses) and its semantic checks."""

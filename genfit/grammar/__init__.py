@@ -1,0 +1,1 @@
+"""Text to model IR: the lark grammar (genmodel.lark), parsing and lowering."""

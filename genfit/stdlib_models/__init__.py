@@ -1,0 +1,1 @@
+"""Standard models, written in the language itself (*.gm)."""
