@@ -142,6 +142,7 @@ class FitProblem:
     sample: Callable
     part_sqdistance: Callable  # (theta, points) -> (n_parts, n) squared distance per part
     part_labels: list[str] = field(default_factory=list)
+    violation: Callable | None = None  # theta -> amount by which `require` constraints fail (>= 0)
     meta: dict[str, Any] = field(default_factory=dict)
 
     def bounds(self, theta) -> list[dict]:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from genfit.compiler import frames
+from genfit.compiler.affine import translational_loop
 from genfit.compiler.jaxcfg import jnp
 from genfit.compiler.sdf import LAYOUT
 from genfit.diagnostics import ModelError
@@ -35,6 +36,20 @@ class PartInst:
 
 
 @dataclass(frozen=True)
+class PartArray:
+    """Instances j = start .. stop-1 of one primitive, translated by t0 + j * dt (a `for` loop)."""
+
+    kind: str
+    R: Any
+    t0: Any
+    dt: Any
+    p: Any
+    start: Any
+    stop: Any
+    mask: Any
+
+
+@dataclass(frozen=True)
 class Transform:
     R: Any
     t: Any
@@ -50,8 +65,10 @@ class Evaluator:
     ranges: name -> (lo, hi) static integer range of every integer parameter, used to unroll loops.
     """
 
-    def __init__(self, program: ir.Program, scan: ScanInfo | None, ranges: dict[str, tuple[int, int]]):
+    def __init__(self, program: ir.Program, scan: ScanInfo | None, ranges: dict[str, tuple[int, int]],
+                 arrays: bool = False):
         self.program, self.scan, self.ranges = program, scan, ranges
+        self.arrays = arrays  # compile translational loops to PartArrays (distance only, no labels)
 
     # --- expressions ---
     def expr(self, e, env: dict[str, Any]):
@@ -187,6 +204,11 @@ class Evaluator:
         for s in stmts:
             if isinstance(s, ir.Let):
                 env[s.name] = self.expr(s.value, env)
+            elif isinstance(s, ir.For) and self.arrays and translational_loop(s):
+                start, stop = self.expr(s.start, env), self.expr(s.stop, env)
+                p0 = self.body(s.body, {**env, s.var: 0}, True, model)
+                p1 = self.body(s.body, {**env, s.var: 1}, True, model)
+                out += [PartArray(a.kind, a.R, a.t, b.t - a.t, a.p, start, stop, mask) for a, b in zip(p0, p1)]
             elif isinstance(s, ir.For):
                 lo_s, _ = self.static_range(s.start, env)
                 _, hi_s = self.static_range(s.stop, env)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from genfit.compiler.canonical import to_json
-from genfit.compiler.evaluate import Box, Evaluator, PartInst
+from genfit.compiler.evaluate import Box, Evaluator, PartArray, PartInst
 from genfit.compiler.jaxcfg import jax, jnp
 from genfit.compiler.sample import sample_parts
 from genfit.compiler.sdf import KERNELS
@@ -127,6 +127,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     """Build the FitProblem of `program` on `scan` with --set values and --bound ranges."""
     spec = build_spec(program, scan, dict(sets or {}), dict(bounds or {}))
     ev = Evaluator(program, scan, _int_ranges(spec))
+    ev_fast = Evaluator(program, scan, _int_ranges(spec), arrays=True)
     free = spec.free
 
     def values(theta) -> dict:
@@ -156,7 +157,24 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         return jnp.stack(rows)
 
     def sqdistance(theta, points):
-        return jnp.min(part_sq(theta, points), axis=0)
+        rows = []
+        for q in ev_fast.model_parts(values(theta)):
+            if isinstance(q, PartArray):
+                rows.append(_array_sq(q, points))
+                continue
+            d2 = KERNELS[q.kind](q.p, (points - q.t) @ q.R)
+            rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
+        return jnp.min(jnp.stack(rows), axis=0)
+
+    def violation(theta):
+        """Sum of the amounts by which `require` constraints are violated (0 when all hold)."""
+        vals = values(theta)
+        total = jnp.asarray(0.0)
+        for r in program.main.requires:
+            a, b = ev.expr(r.left, vals), ev.expr(r.right, vals)
+            gap = (b - a) if r.op in (">=", ">") else (a - b)
+            total = total + jnp.maximum(gap, 0.0)
+        return total
 
     def distance(theta, points):
         return jnp.sqrt(sqdistance(theta, points))
@@ -185,11 +203,29 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     return FitProblem(
         model=program.main.name, source_ref=source_ref, spec=spec, scan=scan,
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
-        part_sqdistance=jax.jit(part_sq), part_labels=labels,
+        part_sqdistance=jax.jit(part_sq), part_labels=labels, violation=jax.jit(violation),
         meta={"doc": program.main.doc, "class": program.main.cls, "n_free": len(free),
               "plane_size": plane_size,
               "meta": {m.key: _meta_value(ev, m) for m in program.main.meta}},
     )
+
+
+def _array_sq(q: PartArray, points):
+    """Nearest-instance lookup: project each point on the row, evaluate that instance and its
+    two neighbours. Exact while an instance's extent along the row stays below one spacing."""
+    dt2 = jnp.maximum(jnp.dot(q.dt, q.dt), 1e-24)
+    last = q.stop - 1
+    k = jnp.clip(jnp.round(((points - q.t0) @ q.dt) / dt2), q.start, last)
+    best = None
+    for w in (-1.0, 0.0, 1.0):
+        j = jnp.clip(k + w, q.start, last)
+        loc = (points - q.t0 - j[:, None] * q.dt) @ q.R
+        d2 = KERNELS[q.kind](q.p, loc)
+        best = d2 if best is None else jnp.minimum(best, d2)
+    valid = q.stop > q.start
+    if q.mask is not True:
+        valid = jnp.logical_and(valid, q.mask)
+    return jnp.where(valid, best, FAR)
 
 
 def _meta_value(ev: Evaluator, m: ir.Meta):

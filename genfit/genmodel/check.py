@@ -411,6 +411,12 @@ class Checker:
         self.body(self.model.body, env, frozenset())
         for m in self.model.meta:
             self.expr(m.value, env)
+        for r in self.model.requires:
+            a, b = self.expr(r.left, env), self.expr(r.right, env)
+            if a.kind != "scalar" or b.kind != "scalar":
+                raise ModelError("'require' compares two numbers", r.span)
+            if not _same_dim(a.dim, b.dim):
+                raise ModelError(f"unit mismatch in 'require': {dim_name(a.dim)} {r.op} {dim_name(b.dim)}", r.span)
 
 
 def _src(e) -> str:

@@ -130,6 +130,16 @@ Stmt = Let | Part | For
 
 
 @dataclass(frozen=True)
+class Require:
+    """A constraint `require a >= b` between parameters: violations are penalised in the fit."""
+
+    left: Expr
+    op: str
+    right: Expr
+    span: Span
+
+
+@dataclass(frozen=True)
 class Meta:
     key: str
     value: Expr
@@ -145,6 +155,7 @@ class Model:
     body: tuple[Stmt, ...]
     meta: tuple[Meta, ...]
     span: Span
+    requires: tuple[Require, ...] = ()
 
     def param(self, name: str) -> Param | None:
         for p in self.params:

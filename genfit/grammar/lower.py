@@ -111,6 +111,10 @@ class _Lower(Transformer):
     def meta_stmt(self, meta, items):
         return ir.Meta(str(items[0]), items[1], self._span(meta))
 
+    @v_args(meta=True)
+    def require_stmt(self, meta, items):
+        return ir.Require(items[0], str(items[1]), items[2], self._span(meta))
+
     def bound(self, items):
         return ("bound", items[0], items[1] if len(items) > 1 else None)
 
@@ -157,7 +161,7 @@ class _Lower(Transformer):
     @v_args(meta=True)
     def model(self, meta, items):
         name, stmts = items[0], items[1:]
-        doc, cls, params, body, metas = "", None, [], [], []
+        doc, cls, params, body, metas, reqs = "", None, [], [], [], []
         for s in stmts:
             if isinstance(s, tuple) and s[0] == "doc":
                 doc = s[1]
@@ -167,12 +171,15 @@ class _Lower(Transformer):
                 params.append(s)
             elif isinstance(s, ir.Meta):
                 metas.append(s)
+            elif isinstance(s, ir.Require):
+                reqs.append(s)
             elif isinstance(s, ir.For):
                 _no_params_inside(s)
                 body.append(s)
             else:
                 body.append(s)
-        return ir.Model(str(name), doc, cls, tuple(params), tuple(body), tuple(metas), self._span(name))
+        return ir.Model(str(name), doc, cls, tuple(params), tuple(body), tuple(metas), self._span(name),
+                        tuple(reqs))
 
     def start(self, items):
         uses = tuple(i for i in items if isinstance(i, ir.Use))
@@ -182,7 +189,7 @@ class _Lower(Transformer):
 
 def _no_params_inside(f: ir.For) -> None:
     for s in f.body:
-        if isinstance(s, tuple) or isinstance(s, (ir.Param, ir.Meta)):
+        if isinstance(s, tuple) or isinstance(s, (ir.Param, ir.Meta, ir.Require)):
             span = s[2] if isinstance(s, tuple) else s.span
             raise ModelError("only 'let', 'part' and 'for' may appear inside a 'for' loop", span)
         if isinstance(s, ir.For):

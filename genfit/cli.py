@@ -1,0 +1,211 @@
+"""The `genfit` command line: one public call per subcommand (models, check, sample, fit, export)."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from genfit.diagnostics import GenfitError, UsageError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Fit generative models (.gm) to 3D scans and export semantic CAD.")
+
+
+def _err(msg: str) -> None:
+    sys.stderr.write(msg.rstrip("\n") + "\n")
+
+
+def _parse_values(text: str, field: str) -> tuple[list[float], tuple | None]:
+    from genfit.genmodel.units import parse_quantity
+    if text.strip().lower() in ("true", "false"):
+        return [1.0 if text.strip().lower() == "true" else 0.0], None
+    vals, dims = [], set()
+    for part in text.split(","):
+        try:
+            v, d = parse_quantity(part)
+        except ValueError:
+            raise UsageError(f"'{part}' is not a number (units allowed: mm, cm, m, deg, rad)", field=field) from None
+        if v != v or v in (float("inf"), float("-inf")):
+            raise UsageError(f"'{part}' is not a finite number", field=field)
+        vals.append(v)
+        if d is not None:
+            dims.add(d)
+    return vals, (dims.pop() if len(dims) == 1 else None)
+
+
+def _check_unit(program, name: str, dim, field: str) -> None:
+    from genfit.genmodel.units import TYPE_DIMS, dim_name
+    p = program.main.param(name)
+    if p is None or dim is None:
+        return
+    want = TYPE_DIMS.get(p.type)
+    if want is not None and tuple(dim) != tuple(want):
+        raise UsageError(f"unit mismatch: '{name}' is {p.type} ({dim_name(want)}), the value is {dim_name(dim)}",
+                         field=field)
+
+
+def _settings(program, sets: list[str], bounds: list[str]):
+    out_s, out_b = {}, {}
+    for s in sets or []:
+        if "=" not in s:
+            raise UsageError("expected NAME=VALUE", field=f"--set {s}")
+        k, v = s.split("=", 1)
+        vals, dim = _parse_values(v, f"--set {k}")
+        _check_unit(program, k.strip(), dim, f"--set {k}")
+        out_s[k.strip()] = vals
+    for b in bounds or []:
+        if "=" not in b or ".." not in b:
+            raise UsageError("expected NAME=LO..HI", field=f"--bound {b}")
+        k, v = b.split("=", 1)
+        lo, hi = v.split("..", 1)
+        lv, ld = _parse_values(lo, f"--bound {k}")
+        hv, hd = _parse_values(hi, f"--bound {k}")
+        _check_unit(program, k.strip(), ld or hd, f"--bound {k}")
+        out_b[k.strip()] = (lv, hv)
+    return out_s, out_b
+
+
+def _roi(text: str | None):
+    if text is None:
+        return None
+    vals, _ = _parse_values(text, "--roi")
+    if len(vals) != 6:
+        raise UsageError("expected xmin,ymin,zmin,xmax,ymax,zmax", field="--roi")
+    if any(a >= b for a, b in zip(vals[:3], vals[3:])):
+        raise UsageError("each min must be below its max", field="--roi")
+    return tuple(vals)
+
+
+def _run(fn):
+    """Run a subcommand body: GenfitErrors become one clean message and their exit code."""
+    try:
+        fn()
+    except GenfitError as e:
+        _err(e.render())
+        raise typer.Exit(e.exit_code)
+    except KeyboardInterrupt:
+        _err("interrupted")
+        raise typer.Exit(130)
+    except MemoryError:
+        _err("error: out of memory; try a smaller cloud or --roi")
+        raise typer.Exit(1)
+
+
+@app.command()
+def models():
+    """List the standard models, one line each."""
+    def body():
+        from genfit.load import load_model, stdlib_names
+        for name in stdlib_names():
+            m = load_model(f"stdlib:{name}").main
+            free = ", ".join(p.name for p in m.params if p.free)
+            typer.echo(f"stdlib:{name:<11} {m.name:<10} {m.doc}  [{free}]")
+    _run(body)
+
+
+@app.command()
+def check(model: str = typer.Argument(..., help="a .gm file or stdlib:NAME")):
+    """Parse and check a model; errors are printed as file:line:col."""
+    def body():
+        from genfit.load import load_model
+        prog = load_model(model)
+        m = prog.main
+        typer.echo(f"{prog.file}: ok: model {m.name} ({m.cls or 'no class'}), "
+                   f"{sum(p.free for p in m.params)} free / {len(m.params)} parameters")
+    _run(body)
+
+
+@app.command()
+def sample(model: str = typer.Argument(...),
+           set_: List[str] = typer.Option([], "--set", help="NAME=VALUE (units allowed: 30deg, 40cm)"),
+           n: int = typer.Option(100000, "-n", help="number of points"),
+           noise: float = typer.Option(0.0, "--noise", help="Gaussian noise along the normals, m"),
+           outliers: float = typer.Option(0.0, "--outliers", help="fraction of uniform outliers"),
+           seed: int = typer.Option(0, "--seed"),
+           output: Path = typer.Option(..., "-o", help="output cloud (.ply, .xyz)")):
+    """Write a synthetic scan of one model instance."""
+    def body():
+        import numpy as np
+        from genfit.compiler.lower import compile_problem
+        from genfit.compiler.sample import synthetic_scan
+        from genfit.load import load_model
+        from genfit.writers import write_cloud
+        if n <= 0:
+            raise UsageError("must be positive", field="-n")
+        if not 0 <= outliers < 1:
+            raise UsageError("must be in [0, 1)", field="--outliers")
+        if noise < 0:
+            raise UsageError("must be >= 0", field="--noise")
+        prog = load_model(model)
+        sets, _ = _settings(prog, set_, [])
+        pb = compile_problem(prog, None, sets=sets, source_ref=model)
+        missing = [p.name for p in pb.spec.free]
+        if missing:
+            raise UsageError("sampling needs a value for every parameter", field=", ".join(missing),
+                             hint=" ".join(f"--set {m}=..." for m in missing))
+        try:
+            pts = synthetic_scan(pb.parts(np.zeros(0)), n, noise, outliers, np.random.default_rng(seed),
+                                 pb.meta["plane_size"])
+        except ValueError as e:
+            raise UsageError(str(e), field="--set")
+        write_cloud(output, pts)
+        typer.echo(f"wrote {len(pts)} points to {output}")
+    _run(body)
+
+
+@app.command()
+def fit(model: str = typer.Argument(..., help="a .gm file or stdlib:NAME"),
+        cloud: str = typer.Argument(..., help="PLY, PCD, XYZ/PTS/CSV, LAS/LAZ or E57"),
+        outdir: Path = typer.Option(Path("out"), "-o", help="output folder"),
+        set_: List[str] = typer.Option([], "--set", help="fix NAME=VALUE"),
+        bound: List[str] = typer.Option([], "--bound", help="search NAME=LO..HI"),
+        noise: str = typer.Option("auto", "--noise", help="noise level EPS (m) or auto"),
+        instances: str = typer.Option("1", "--instances", help="N or auto"),
+        roi: Optional[str] = typer.Option(None, "--roi", help="xmin,ymin,zmin,xmax,ymax,zmax"),
+        objective: str = typer.Option("robust", "--objective", help="robust or lsq"),
+        seed: int = typer.Option(0, "--seed"),
+        as_json: bool = typer.Option(False, "--json", help="print result.json to stdout"),
+        no_step: bool = typer.Option(False, "--no-step", help="skip model.step")):
+    """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step."""
+    def body():
+        from genfit.commands import fit_command
+        fit_command(model, cloud, outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
+                    no_step, _settings, _roi, _parse_values)
+    _run(body)
+
+
+@app.command()
+def export(result: str = typer.Argument(..., help="a result.json"),
+           to: str = typer.Option("step", "--to", help="formats, comma-separated (step)"),
+           outdir: Optional[Path] = typer.Option(None, "-o", help="output folder (default: beside result)")):
+    """Export a fit result to CAD formats without fitting again."""
+    def body():
+        from genfit.export.step import write_step
+        from genfit.result import load_result
+        res = load_result(result)
+        out = outdir or Path(result).parent
+        for fmt in [f.strip() for f in to.split(",") if f.strip()]:
+            if fmt != "step":
+                raise UsageError(f"unknown format '{fmt}'", field="--to", hint="available: step")
+            p = write_step(res, out / "model.step", res.settings.get("plane_size", 2.0))
+            typer.echo(f"wrote {p}")
+    _run(body)
+
+
+def main():
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    try:
+        app()
+    except SystemExit:
+        raise
+    except Exception as e:  # a bug of ours, not bad input: say so, briefly
+        if os.environ.get("GENFIT_DEBUG"):
+            raise
+        _err(f"genfit: internal error: {type(e).__name__}: {e}\n"
+             "    please report it; GENFIT_DEBUG=1 shows the traceback")
+        sys.exit(4)

@@ -1,0 +1,193 @@
+"""Read and validate point clouds (PLY, PCD, XYZ/PTS/CSV/TXT, LAS/LAZ, E57); ROI; noise estimate.
+
+Points are float64 in the file's own coordinates. Non-finite rows are dropped and counted.
+Every failure is an InputError naming the file.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from genfit.diagnostics import InputError
+
+FORMATS = {".ply": "ply", ".pcd": "pcd", ".xyz": "text", ".pts": "text", ".csv": "text", ".txt": "text",
+           ".asc": "text", ".las": "las", ".laz": "las", ".e57": "e57"}
+
+
+@dataclass
+class Cloud:
+    """points : (n, 3) float64, metres, in the file's coordinates."""
+
+    points: np.ndarray
+    path: str
+    sha256: str
+    n_read: int
+    n_dropped: int
+    n_roi_removed: int = 0
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    meta: dict = field(default_factory=dict)
+
+    def info(self) -> dict:
+        return {"path": self.path, "sha256": self.sha256, "points": int(len(self.points)),
+                "points_read": self.n_read, "non_finite_dropped": self.n_dropped,
+                "outside_roi": self.n_roi_removed, "offset": list(self.offset)}
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _read_ply(path: Path) -> np.ndarray:
+    from plyfile import PlyData
+    try:
+        ply = PlyData.read(str(path))
+    except Exception as e:  # plyfile raises many kinds on bad input
+        raise InputError(f"not a readable PLY file ({_short(e)})", file=str(path)) from None
+    names = [el.name for el in ply.elements]
+    if "vertex" not in names:
+        raise InputError(f"PLY file has no 'vertex' element (elements: {', '.join(names) or 'none'})",
+                         file=str(path))
+    v = ply["vertex"].data
+    missing = [c for c in "xyz" if c not in (v.dtype.names or ())]
+    if missing:
+        raise InputError(f"PLY vertices lack {', '.join(missing)}", file=str(path))
+    return np.stack([np.asarray(v[c], np.float64) for c in "xyz"], axis=1)
+
+
+def _read_pcd(path: Path) -> np.ndarray:
+    try:
+        from pypcd4 import PointCloud
+        pc = PointCloud.from_path(str(path))
+        fields = list(pc.fields)
+        if not all(c in fields for c in "xyz"):
+            raise InputError(f"PCD fields {fields} lack x, y or z", file=str(path))
+        return np.asarray(pc.numpy(("x", "y", "z")), np.float64)
+    except InputError:
+        raise
+    except Exception as e:
+        raise InputError(f"not a readable PCD file ({_short(e)})", file=str(path)) from None
+
+
+def _read_text(path: Path) -> np.ndarray:
+    rows, bad = [], 0
+    with open(path, "r", encoding="utf-8", errors="replace") as f:
+        for lineno, line in enumerate(f, 1):
+            s = line.replace(",", " ").replace(";", " ").split()
+            if not s:
+                continue
+            try:
+                vals = [float(x) for x in s[:3]]
+            except ValueError:
+                if rows:  # a header is fine, junk after data is not
+                    raise InputError(f"line {lineno}: expected numbers x y z, got {line.strip()[:40]!r}",
+                                     file=str(path)) from None
+                bad += 1
+                if bad > 20:
+                    break
+                continue
+            if len(vals) < 3:
+                if len(s) == 1 and not rows:  # .pts point count
+                    continue
+                raise InputError(f"line {lineno}: expected 3 coordinates, got {len(vals)}", file=str(path))
+            rows.append(vals)
+    if not rows:
+        raise InputError("no x y z rows found", file=str(path))
+    return np.asarray(rows, np.float64)
+
+
+def _read_las(path: Path) -> np.ndarray:
+    try:
+        import laspy
+        las = laspy.read(str(path))
+        return np.stack([np.asarray(las.x, np.float64), np.asarray(las.y, np.float64),
+                         np.asarray(las.z, np.float64)], axis=1)
+    except Exception as e:
+        raise InputError(f"not a readable LAS/LAZ file ({_short(e)})", file=str(path)) from None
+
+
+def _read_e57(path: Path) -> np.ndarray:
+    try:
+        import pye57
+        e = pye57.E57(str(path))
+        chunks = []
+        for i in range(e.scan_count):
+            d = e.read_scan(i, ignore_missing_fields=True, transform=True)
+            chunks.append(np.stack([d["cartesianX"], d["cartesianY"], d["cartesianZ"]], 1).astype(np.float64))
+        return np.concatenate(chunks) if chunks else np.zeros((0, 3))
+    except Exception as e:
+        raise InputError(f"not a readable E57 file ({_short(e)})", file=str(path)) from None
+
+
+_READERS = {"ply": _read_ply, "pcd": _read_pcd, "text": _read_text, "las": _read_las, "e57": _read_e57}
+
+
+def _short(e: Exception) -> str:
+    s = str(e).strip().splitlines()
+    return (s[0][:160] if s else type(e).__name__)
+
+
+def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
+    """Read a cloud file; drop non-finite rows; keep points inside roi (xmin,ymin,zmin,xmax,ymax,zmax)."""
+    p = Path(path)
+    if p.is_dir():
+        raise InputError("is a directory, not a point cloud", file=path)
+    if not p.exists():
+        raise InputError("no such file", file=path)
+    if not os.access(p, os.R_OK):
+        raise InputError("permission denied", file=path)
+    if p.stat().st_size == 0:
+        raise InputError("file is empty", file=path)
+    kind = FORMATS.get(p.suffix.lower())
+    if kind is None:
+        raise InputError(f"unknown cloud format '{p.suffix}'", file=path,
+                         hint="supported: " + ", ".join(sorted(FORMATS)))
+    pts = _READERS[kind](p)
+    n_read = len(pts)
+    finite = np.isfinite(pts).all(axis=1)
+    pts = pts[finite]
+    if len(pts) == 0:
+        what = f"all {n_read} points are NaN or infinite" if n_read else "the file holds no points"
+        raise InputError(f"no usable points: {what}", file=path)
+    n_roi = 0
+    if roi is not None:
+        lo, hi = np.asarray(roi[:3], float), np.asarray(roi[3:], float)
+        inside = np.all((pts >= lo) & (pts <= hi), axis=1)
+        n_roi = int((~inside).sum())
+        pts = pts[inside]
+        if len(pts) == 0:
+            raise InputError(f"no points inside --roi {','.join(f'{v:g}' for v in roi)} "
+                             f"(the cloud spans {_box(pts if len(pts) else None, path)})", file=path)
+    return Cloud(np.ascontiguousarray(pts), str(path), _sha256(p), n_read, int((~finite).sum()), n_roi)
+
+
+def _box(_, path) -> str:
+    return "see 'genfit info'" if _ is None else ""
+
+
+def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000) -> float:
+    """Noise level (m) from local plane fits: median thickness of k-neighbourhoods, calibrated so a
+    plane with Gaussian noise of std s returns s."""
+    from scipy.spatial import cKDTree
+    n = len(points)
+    if n < k + 1:
+        return 0.0
+    tree = cKDTree(points)
+    q = points[rng.choice(n, size=min(m, n), replace=False)]
+    _, idx = tree.query(q, k=k)
+    nb = points[idx]
+    nb = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("mki,mkj->mij", nb, nb) / (k - 1)
+    lam = np.linalg.eigvalsh(cov)[:, 0]
+    return float(np.sqrt(np.median(np.maximum(lam, 0))) * _CAL[k])
+
+
+# median of the smallest eigenvalue of a k-point planar Gaussian neighbourhood, as a fraction of s^2
+_CAL = {16: 1.0 / 0.75}  # measured on synthetic planes: 0.64-0.89 depending on density

@@ -1,0 +1,1 @@
+"""Exporters: read a FitResult, write a format. They never run the fitter."""

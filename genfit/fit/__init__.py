@@ -1,0 +1,1 @@
+"""The fitter: robust objective, global search, gradient polish, uncertainty. Knows no language."""

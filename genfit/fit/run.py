@@ -1,0 +1,171 @@
+"""fit(problem, cloud, config) -> FitResult: noise level, global search, polish, instances."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from genfit.cloud import Cloud, estimate_noise
+from genfit.diagnostics import FitFailure, InputError
+from genfit.fit.objective import make_objective, sigma_for_noise
+from genfit.fit.polish import polish
+from genfit.fit.search import anneal_search, distinct
+from genfit.fit.uncertainty import standard_errors
+from genfit.problem import FitProblem
+from genfit.result import FitResult, Instance
+
+INLIER_SIGMAS = 2.5  # a point within 2.5 sigma (about 3 noise levels) of the surface is an inlier
+
+
+@dataclass
+class FitConfig:
+    noise: float | None = None          # eps in m; None: estimated from the cloud
+    objective: str = "robust"           # or "lsq"
+    seed: int = 0
+    instances: int | str = 1            # N or "auto"
+    subsample: int = 10000              # points seen by the global search
+    popsize: int = 15
+    gens_per_stage: int = 40
+    candidates: int = 3                 # distinct DE members carried into the polish
+    min_inliers: int = 30
+    progress: object = None             # callable(message: str) or None
+    extra: dict = field(default_factory=dict)
+
+
+def _say(cfg: FitConfig, msg: str) -> None:
+    if cfg.progress:
+        cfg.progress(msg)
+
+
+def _schedule(sigma0: float, sigma_f: float, factor: float = 0.5) -> list[float]:
+    out, s = [], sigma0
+    while s > sigma_f * 1.0001:
+        out.append(s)
+        s *= factor
+    return out + [sigma_f]
+
+
+def _near(problem: FitProblem, theta, points, cut: float) -> np.ndarray:
+    d2 = np.asarray(problem.sqdistance(theta, points))
+    return points[d2 < cut * cut]
+
+
+def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig, rng) -> dict:
+    """One instance: DE with annealed sigma on a subsample, then polish of the best distinct members."""
+    obj = make_objective(problem, cfg.objective)
+    lo, hi = problem.spec.bounds()
+    integ = problem.spec.integrality()
+    sigma_f = sigma_for_noise(eps)
+    diag = float(np.linalg.norm(points.max(0) - points.min(0)))
+    sigma0 = max(0.01 * diag, 4 * sigma_f)
+    sched = _schedule(sigma0, sigma_f)
+    sub = points if len(points) <= cfg.subsample else points[rng.choice(len(points), cfg.subsample, replace=False)]
+    t0 = time.perf_counter()
+    if problem.spec.dim == 0:
+        best = np.zeros(0)
+        return {"theta": best, "value": float(obj.value(best, points, sigma_f ** 2)), "sigma": sigma_f,
+                "schedule": sched, "search_s": 0.0, "polish_s": 0.0, "history": []}
+    history = []
+
+    def stage(k, s, f):
+        history.append({"stage": k, "sigma": s, "objective": f})
+        _say(cfg, f"global search: sigma {s * 1000:.1f} mm, objective {f:.1f}")
+
+    # the subsample cannot resolve sigma below its own point spacing: stop DE at 2 sigma_f
+    de_sched = [s for s in sched if s >= 2 * sigma_f] or [sched[0]]
+    pop, en = anneal_search(obj, sub, lo, hi, integ, de_sched, rng, popsize=cfg.popsize,
+                            gens_per_stage=cfg.gens_per_stage, on_stage=stage)
+    t1 = time.perf_counter()
+    polish_sched = [s for s in sched if s <= de_sched[-1]]
+    best, best_v = None, math.inf
+    for cand in distinct(pop, en, lo, hi, cfg.candidates):
+        theta = cand.copy()
+        for s in polish_sched:
+            near = _near(problem, theta, points, 5 * s)
+            if len(near) == 0:
+                break
+            theta, _ = polish(obj, theta, near, s * s, lo, hi, integ)
+        v = float(obj.value(theta, _near(problem, theta, points, 6 * sigma_f), sigma_f ** 2))
+        v += 0.0 if cfg.objective == "lsq" else 0.0
+        if cfg.objective == "robust":  # compare on the same point set: the far points count 1 each
+            v = v + (len(points) - len(_near(problem, theta, points, 6 * sigma_f)))
+        if v < best_v:
+            best, best_v = theta, v
+    t2 = time.perf_counter()
+    history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
+    return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,
+            "search_s": t1 - t0, "polish_s": t2 - t1, "history": history}
+
+
+def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx: int) -> tuple[Instance, np.ndarray]:
+    spec = problem.spec
+    lo, hi = spec.bounds()
+    d = np.asarray(problem.distance(theta, points))
+    inl = d < INLIER_SIGMAS * sigma
+    se = standard_errors(problem, theta, points[inl], spec.integrality(), lo, hi)
+    names = spec.free
+    stderr, k = {}, 0
+    for p in names:
+        v = se[k:k + p.size]
+        k += p.size
+        vals = [None if not np.isfinite(x) else float(x) for x in v]
+        stderr[p.name] = vals[0] if p.size == 1 else vals
+    for p in spec.params:
+        if not p.free:
+            stderr.setdefault(p.name, 0.0 if p.size == 1 else [0.0] * p.size)
+    score = float(np.sum(np.exp(-(d ** 2) / sigma ** 2)))
+    parts = [{"label": f"{problem.model}_{idx}/{q['label']}", "class": q["class"], "primitive": q["primitive"]}
+             for q in problem.parts(theta)]
+    rms = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else None
+    inst = Instance(f"{problem.model}_{idx}", spec.to_user(theta), stderr, score, int(inl.sum()), rms, parts)
+    return inst, inl
+
+
+def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
+    """Fit `problem` to `cloud`: one instance, N instances, or 'auto' (extract, discount, repeat)."""
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    points = cloud.points
+    if len(points) < max(10, problem.spec.dim + 1):
+        raise InputError(f"only {len(points)} points: too few to fit {problem.spec.dim} parameters",
+                         file=cloud.path)
+    if cfg.noise is not None:
+        eps, eps_src = float(cfg.noise), "given (--noise)"
+    else:
+        eps, eps_src = estimate_noise(points, rng), "estimated (median thickness of 16-point neighbourhoods)"
+        if not eps > 0:
+            eps = 1e-3 * float(np.linalg.norm(points.max(0) - points.min(0)))
+            eps_src = "fallback (0.1% of the scan diagonal): the cloud has no measurable thickness"
+    n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
+    remaining = points
+    instances, runs = [], []
+    for idx in range(n_max):
+        if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
+            break
+        _say(cfg, f"instance {idx}: {len(remaining)} points")
+        run = fit_one(problem, remaining, eps, cfg, rng)
+        inst, inl = _instance(problem, run["theta"], remaining, eps, run["sigma"], idx)
+        if inst.inliers < cfg.min_inliers:
+            if idx == 0:
+                raise FitFailure(f"no instance of {problem.model} found: the best candidate explains only "
+                                 f"{inst.inliers} points within {INLIER_SIGMAS * run['sigma'] * 1000:.1f} mm",
+                                 file=cloud.path, hint="check --noise, the units of the cloud, or narrow --bound")
+            break
+        if cfg.instances == "auto" and idx > 0 and inst.inliers < 0.01 * len(points):
+            break  # a further instance explains less than 1% of the scan: noise and outliers
+        instances.append(inst)
+        runs.append(run)
+        remaining = remaining[~inl]
+    t_end = time.perf_counter()
+    objective = {"type": cfg.objective, "formula": "sum 1 - exp(-d^2/sigma^2)" if cfg.objective == "robust"
+                 else "sum d^2", "noise": eps, "noise_source": eps_src, "sigma": sigma_for_noise(eps),
+                 "sigma_schedule": runs[0]["schedule"] if runs else [],
+                 "value": runs[0]["value"] if runs else None,
+                 "history": runs[0]["history"] if runs else [],
+                 "inlier_threshold": INLIER_SIGMAS * sigma_for_noise(eps)}
+    timing = {"total_s": t_end - t_start, "search_s": sum(r["search_s"] for r in runs),
+              "polish_s": sum(r["polish_s"] for r in runs)}
+    return FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
+                     settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample})
