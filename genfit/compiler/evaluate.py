@@ -11,7 +11,7 @@ from typing import Any
 
 from genfit.compiler import frames
 from genfit.compiler.affine import translational_loop
-from genfit.compiler.jaxcfg import jnp
+from genfit.jaxcfg import jnp
 from genfit.compiler.sdf import LAYOUT
 from genfit.diagnostics import ModelError
 from genfit.genmodel import ir

@@ -1,7 +1,7 @@
 """Rigid frames (R, t) in JAX: columns of R are the local x, y, z axes in world coordinates."""
 from __future__ import annotations
 
-from genfit.compiler.jaxcfg import jnp
+from genfit.jaxcfg import jnp
 
 _EPS = 1e-24
 

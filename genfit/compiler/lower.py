@@ -8,7 +8,7 @@ import numpy as np
 
 from genfit.compiler.canonical import to_json
 from genfit.compiler.evaluate import Box, Evaluator, PartArray, PartInst
-from genfit.compiler.jaxcfg import jax, jnp
+from genfit.jaxcfg import jax, jnp
 from genfit.compiler.sample import sample_parts
 from genfit.compiler.sdf import KERNELS
 from genfit.diagnostics import ModelError, UsageError
@@ -204,7 +204,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         model=program.main.name, source_ref=source_ref, spec=spec, scan=scan,
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
         part_sqdistance=jax.jit(part_sq), part_labels=labels, violation=jax.jit(violation),
-        meta={"doc": program.main.doc, "class": program.main.cls, "n_free": len(free),
+        meta={"doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
               "plane_size": plane_size,
               "meta": {m.key: _meta_value(ev, m) for m in program.main.meta}},
     )

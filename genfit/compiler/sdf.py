@@ -6,7 +6,7 @@ squares keeps the objective smooth where the distance is zero.
 """
 from __future__ import annotations
 
-from genfit.compiler.jaxcfg import jnp
+from genfit.jaxcfg import jnp
 
 LAYOUT = {
     "plane": (), "rectangle": ("sx", "sy"), "disc": ("radius",), "box": ("sx", "sy", "sz"),

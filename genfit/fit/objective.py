@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from genfit.compiler.jaxcfg import jax, jnp
+from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
 OBJECTIVES = ("robust", "lsq")

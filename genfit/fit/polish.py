@@ -8,7 +8,7 @@ from genfit.fit.objective import Objective
 
 
 def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo: np.ndarray,
-           hi: np.ndarray, integrality: np.ndarray, maxiter: int = 200) -> tuple[np.ndarray, float]:
+           hi: np.ndarray, integrality: np.ndarray, maxiter: int = 100) -> tuple[np.ndarray, float]:
     """Minimise the objective over the continuous components of theta, from theta."""
     free = ~integrality & (hi > lo)
     if not free.any():

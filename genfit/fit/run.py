@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from genfit.cloud import Cloud, estimate_noise
+from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import make_objective, sigma_for_noise
 from genfit.fit.polish import polish
@@ -28,7 +29,7 @@ class FitConfig:
     subsample: int = 10000              # points seen by the global search
     popsize: int = 15
     gens_per_stage: int = 40
-    candidates: int = 3                 # distinct DE members carried into the polish
+    candidates: int = 2                 # distinct DE members carried into the polish
     min_inliers: int = 30
     progress: object = None             # callable(message: str) or None
     extra: dict = field(default_factory=dict)
@@ -75,8 +76,12 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
 
     # the subsample cannot resolve sigma below its own point spacing: stop DE at 2 sigma_f
     de_sched = [s for s in sched if s >= 2 * sigma_f] or [sched[0]]
+    feasible = None
+    if problem.violation is not None and problem.meta.get("n_requires"):
+        viol = jax.jit(jax.vmap(problem.violation))
+        feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     pop, en = anneal_search(obj, sub, lo, hi, integ, de_sched, rng, popsize=cfg.popsize,
-                            gens_per_stage=cfg.gens_per_stage, on_stage=stage)
+                            gens_per_stage=cfg.gens_per_stage, on_stage=stage, feasible=feasible)
     t1 = time.perf_counter()
     polish_sched = [s for s in sched if s <= de_sched[-1]]
     best, best_v = None, math.inf

@@ -13,7 +13,7 @@ from genfit.fit.objective import Objective
 def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                   integrality: np.ndarray, sigmas: list[float], rng: np.random.Generator,
                   popsize: int = 15, gens_per_stage: int = 40, chunk: int = 64,
-                  on_stage=None) -> tuple[np.ndarray, np.ndarray]:
+                  on_stage=None, feasible=None) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
     Returns the final population (S, dim), sorted best first, and its energies (S,).
@@ -21,9 +21,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
     dim = len(lo)
     span = np.where(hi > lo, hi - lo, 1.0)
     n_pop = max(popsize * dim, 20)
-    pop = rng.random((n_pop, dim))  # unit cube; scipy takes `init` in the problem's own units
-    pop = lo + pop * span
-    pop[:, integrality] = np.round(pop[:, integrality])
+    pop = _feasible_init(n_pop, lo, span, integrality, rng, feasible)
     energies = None
 
     for k, sigma in enumerate(sigmas):
@@ -48,6 +46,24 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
             on_stage(k, sigma, float(res.fun))
     order = np.argsort(energies)
     return pop[order], energies[order]
+
+
+def _feasible_init(n_pop, lo, span, integrality, rng, feasible, tries: int = 50) -> np.ndarray:
+    """Uniform random members of the domain; where the model has `require` constraints, drawn
+    among the candidates that satisfy them (rejection sampling), so the search starts feasible."""
+    def draw(m):
+        x = lo + rng.random((m, len(lo))) * span
+        x[:, integrality] = np.round(x[:, integrality])
+        return x
+    if feasible is None:
+        return draw(n_pop)
+    keep = np.zeros((0, len(lo)))
+    for _ in range(tries):
+        x = draw(20 * n_pop)
+        keep = np.vstack([keep, x[np.asarray(feasible(x))]])
+        if len(keep) >= n_pop:
+            return keep[:n_pop]
+    return np.vstack([keep, draw(n_pop - len(keep))])  # constraints rarely hold: fill up at random
 
 
 def distinct(pop: np.ndarray, energies: np.ndarray, lo: np.ndarray, hi: np.ndarray, k: int,

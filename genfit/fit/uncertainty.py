@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from genfit.compiler.jaxcfg import jax
+from genfit.jaxcfg import jax
 from genfit.problem import FitProblem
 
 

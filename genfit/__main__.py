@@ -1,0 +1,3 @@
+from genfit.cli import main
+
+main()

@@ -1,0 +1,128 @@
+"""Clouds: every format read; every broken file a one-line error naming the file, exit code 1;
+result.json and model.step written atomically and read back."""
+import json
+import re
+
+import numpy as np
+import pytest
+
+from genfit.cloud import read_cloud
+from genfit.diagnostics import InputError
+
+from conftest import run_cli
+
+
+@pytest.fixture
+def good_ply(tmp_path):
+    from genfit.writers import write_cloud
+    pts = np.random.default_rng(0).normal(size=(500, 3))
+    write_cloud(tmp_path / "ok.ply", pts)
+    return tmp_path / "ok.ply", pts
+
+
+def test_ply_round_trip(good_ply):
+    path, pts = good_ply
+    c = read_cloud(str(path))
+    np.testing.assert_array_equal(c.points, pts)
+    assert len(c.sha256) == 64
+
+
+def _broken(tmp_path, good_ply):
+    path, _ = good_ply
+    data = path.read_bytes()
+    header_end = data.index(b"end_header\n") + len(b"end_header\n")
+    files = {
+        "truncated.ply": data[: header_end + 100],
+        "header_lies.ply": data.replace(b"element vertex 500", b"element vertex 900"),
+        "empty.ply": b"",
+        "garbage.ply": np.random.default_rng(1).bytes(3000),
+        "nan.xyz": b"nan nan nan\nnan nan nan\n",
+        "words.xyz": b"1 2 3\nfoo bar baz\n",
+    }
+    for name, blob in files.items():
+        (tmp_path / name).write_bytes(blob)
+    (tmp_path / "folder.ply").mkdir()
+    return list(files) + ["folder.ply", "missing.ply"]
+
+
+def test_broken_clouds_are_clear_errors(tmp_path, good_ply):
+    for name in _broken(tmp_path, good_ply):
+        with pytest.raises(InputError) as ei:
+            read_cloud(str(tmp_path / name))
+        msg = ei.value.render()
+        assert name in msg and "\n" not in msg.strip(), msg
+
+
+def test_broken_cloud_cli_exit_1_nothing_written(tmp_path, good_ply):
+    for name in ("truncated.ply", "nan.xyz", "folder.ply", "missing.ply"):
+        _broken(tmp_path, good_ply)
+        r = run_cli("fit", "stdlib:sphere", tmp_path / name, "-o", tmp_path / f"out_{name}")
+        assert r.returncode == 1, (name, r.stderr)
+        assert "Traceback" not in r.stderr and name in r.stderr
+        assert not (tmp_path / f"out_{name}" / "result.json").exists()
+
+
+def test_usage_errors_exit_2(tmp_path, good_ply):
+    path, _ = good_ply
+    r = run_cli("fit", "stdlib:sphere", path, "-o", tmp_path / "o", "--set", "radiu=1")
+    assert r.returncode == 2 and "no parameter 'radiu'" in r.stderr and "did you mean 'radius'" in r.stderr
+    r = run_cli("fit", "stdlib:sphere", path, "-o", tmp_path / "o", "--set", "radius=30deg")
+    assert r.returncode == 2 and "unit mismatch" in r.stderr
+    r = run_cli("fit", "stdlib:sphere", path, "-o", tmp_path / "o", "--bound", "radius=2..1")
+    assert r.returncode == 2 and "reversed" in r.stderr
+
+
+def test_pcd_and_laz_readers(shared_data):
+    c = read_cloud(str(shared_data / "pcl_table_mug" / "table_scene_mug_stereo_textured.pcd"))
+    assert c.n_read == 307200 and len(c.points) == 209280 and c.n_dropped == 307200 - 209280
+    c = read_cloud(str(shared_data / "pcl_table_mug" / "table_scene_mug_stereo_textured.pcd"),
+                   roi=(-10, -10, 0, 10, 10, 1.5))
+    assert len(c.points) == 139897  # PCL's tutorial: "PointCloud after filtering has: 139897 data points."
+    c = read_cloud(str(shared_data / "pcl_sac_plane" / "sac_plane_test.pcd"))
+    assert len(c.points) == 3283
+    c = read_cloud(str(shared_data / "laspy_plane_laz" / "plane.laz"))
+    assert len(c.points) == 28185 and c.points[:, 0].min() > 1e5  # georeferenced magnitudes kept
+
+
+def test_cli_fit_writes_result_and_step(tmp_path):
+    r = run_cli("sample", "stdlib:sphere", "--set", "center=1,2,3", "--set", "radius=50cm", "-n", "3000",
+                "--noise", "0.002", "--outliers", "0.1", "--seed", "0", "-o", tmp_path / "s.ply")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("fit", "stdlib:sphere", tmp_path / "s.ply", "-o", tmp_path / "out", "--seed", "0")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "out" / "result.json").read_text())
+    for key in ("genfit", "model", "cloud", "objective", "instances", "timing"):
+        assert key in res
+    inst = res["instances"][0]
+    assert set(inst) >= {"id", "params", "stderr", "score", "inliers", "rms", "parts"}
+    assert abs(inst["params"]["radius"] - 0.5) < 3e-3
+    prim = inst["parts"][0]["primitive"]
+    assert prim["type"] == "sphere" and np.allclose(prim["center"], [1, 2, 3], atol=3e-3)
+    step = (tmp_path / "out" / "model.step").read_text()
+    assert "PRODUCT('Sphere_0/sphere'" in step
+    assert not list((tmp_path / "out").glob("*.tmp"))
+
+
+def test_step_read_back_names(tmp_path):
+    """STEP written from a result is read back by OCP's reader with the part paths as names."""
+    from genfit.export.step import write_step
+    from genfit.result import FitResult, Instance
+    parts = [{"label": f"ColumnRow_0/column[{i}]", "class": "Column",
+              "primitive": {"type": "cylinder", "base": [i * 2.0, 0, 0], "axis": [0, 0, 1], "radius": 0.3,
+                            "height": 4.0, "caps": False}} for i in range(3)]
+    res = FitResult({"name": "ColumnRow"}, {}, {}, [Instance("ColumnRow_0", {}, {}, 0, 0, 0, parts)], {})
+    write_step(res, tmp_path / "m.step")
+    from build123d import import_step
+    shape = import_step(str(tmp_path / "m.step"))
+    names = set()
+
+    def walk(s):
+        names.add(s.label)
+        for c in getattr(s, "children", ()):
+            walk(c)
+    walk(shape)
+    # build123d's reader maps '/', '[' and ']' to '_' (FIELD_NOTES); the raw text keeps them
+    assert {"ColumnRow_0_column_0_", "ColumnRow_0_column_1_", "ColumnRow_0_column_2_"} <= {
+        re.sub(r"[^A-Za-z0-9_-]", "_", n) for n in names}
+    text = (tmp_path / "m.step").read_text()
+    assert all(f"PRODUCT('ColumnRow_0/column[{i}]'" in text for i in range(3))

@@ -1,0 +1,21 @@
+"""Data flows one way: the fitter never imports the language or the compiler; the language never
+imports numpy or jax."""
+import subprocess
+import sys
+
+
+def _loaded(module: str) -> set[str]:
+    code = f"import sys, {module}; print('\\n'.join(sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    return set(out.split())
+
+
+def test_fit_knows_no_language():
+    mods = _loaded("genfit.fit.run")
+    assert not {m for m in mods if m.startswith(("genfit.grammar", "genfit.genmodel", "genfit.compiler",
+                                                   "genfit.export", "build123d"))}
+
+
+def test_language_has_no_numerics():
+    mods = _loaded("genfit.load")
+    assert not {m for m in mods if m.split(".")[0] in ("numpy", "jax", "build123d")}
