@@ -143,7 +143,15 @@ def sample(model: str = typer.Argument(...),
             raise UsageError("must be >= 0", field="--noise")
         prog = load_model(model)
         sets, _ = _settings(prog, set_, [])
-        pb = compile_problem(prog, None, sets=sets, source_ref=model)
+        from genfit.diagnostics import ModelError
+        from genfit.problem import ScanInfo
+        try:
+            pb = compile_problem(prog, None, sets=sets, source_ref=model)
+        except ModelError as e:
+            if "no scan" not in e.message:
+                raise
+            # the model refers to scan.* (e.g. plane offsets): sample in the box -1 .. 1 m
+            pb = compile_problem(prog, ScanInfo((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0)), sets=sets, source_ref=model)
         missing = [p.name for p in pb.spec.free]
         if missing:
             raise UsageError("sampling needs a value for every parameter", field=", ".join(missing),

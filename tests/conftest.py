@@ -16,8 +16,9 @@ def scan_of(model: str, truth: dict, n: int, noise: float, outliers: float, seed
     from genfit.compiler.lower import compile_problem
     from genfit.compiler.sample import synthetic_scan
     from genfit.load import load_model
+    from genfit.problem import ScanInfo
     prog = load_model(model)
-    pb = compile_problem(prog, None, sets=truth)
+    pb = compile_problem(prog, ScanInfo((-1, -1, -1), (1, 1, 1)), sets=truth)  # scan.* of the sampler
     return synthetic_scan(pb.parts(np.zeros(0)), n, noise, outliers, np.random.default_rng(seed))
 
 

@@ -41,7 +41,7 @@ def _broken(tmp_path, good_ply):
     }
     for name, blob in files.items():
         (tmp_path / name).write_bytes(blob)
-    (tmp_path / "folder.ply").mkdir()
+    (tmp_path / "folder.ply").mkdir(exist_ok=True)
     return list(files) + ["folder.ply", "missing.ply"]
 
 
@@ -54,8 +54,8 @@ def test_broken_clouds_are_clear_errors(tmp_path, good_ply):
 
 
 def test_broken_cloud_cli_exit_1_nothing_written(tmp_path, good_ply):
+    _broken(tmp_path, good_ply)
     for name in ("truncated.ply", "nan.xyz", "folder.ply", "missing.ply"):
-        _broken(tmp_path, good_ply)
         r = run_cli("fit", "stdlib:sphere", tmp_path / name, "-o", tmp_path / f"out_{name}")
         assert r.returncode == 1, (name, r.stderr)
         assert "Traceback" not in r.stderr and name in r.stderr

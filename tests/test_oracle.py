@@ -46,7 +46,7 @@ def test_plane_distance_is_exact():
     q = make_primitive("plane", dict(point=np.array([0, 0, 1.0]), normal=np.array([0, 1.0, 1.0])))[0]
     pts = np.array([[0, 0, 1.0], [0, 1, 2.0], [3, 1, 0]])
     got = np.sqrt(np.asarray(KERNELS["plane"](q.p, (pts - q.t) @ q.R)))
-    np.testing.assert_allclose(got, [0, np.sqrt(2), np.sqrt(2)], atol=1e-12)
+    np.testing.assert_allclose(got, [0, np.sqrt(2), 0], atol=1e-12)
 
 
 def test_row_lookup_matches_exact_minimum():
