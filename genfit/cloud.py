@@ -160,16 +160,13 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
     if roi is not None:
         lo, hi = np.asarray(roi[:3], float), np.asarray(roi[3:], float)
         inside = np.all((pts >= lo) & (pts <= hi), axis=1)
+        if not inside.any():
+            span = ",".join(f"{v:g}" for v in np.concatenate([pts.min(0), pts.max(0)]))
+            raise InputError(f"no points inside --roi {','.join(f'{v:g}' for v in roi)} "
+                             f"(the cloud spans {span})", file=path)
         n_roi = int((~inside).sum())
         pts = pts[inside]
-        if len(pts) == 0:
-            raise InputError(f"no points inside --roi {','.join(f'{v:g}' for v in roi)} "
-                             f"(the cloud spans {_box(pts if len(pts) else None, path)})", file=path)
     return Cloud(np.ascontiguousarray(pts), str(path), _sha256(p), n_read, int((~finite).sum()), n_roi)
-
-
-def _box(_, path) -> str:
-    return "see 'genfit info'" if _ is None else ""
 
 
 def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000) -> float:

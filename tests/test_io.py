@@ -126,3 +126,10 @@ def test_step_read_back_names(tmp_path):
         re.sub(r"[^A-Za-z0-9_-]", "_", n) for n in names}
     text = (tmp_path / "m.step").read_text()
     assert all(f"PRODUCT('ColumnRow_0/column[{i}]'" in text for i in range(3))
+
+
+def test_empty_roi_names_the_cloud_extent(good_ply):
+    path, _ = good_ply
+    with pytest.raises(InputError, match=r"no points inside --roi 100,100,100,101,101,101 \(the cloud spans ") as ei:
+        read_cloud(str(path), roi=(100, 100, 100, 101, 101, 101))
+    assert "ok.ply" in ei.value.render()

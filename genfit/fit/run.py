@@ -92,10 +92,10 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             if len(near) == 0:
                 break
             theta, _ = polish(obj, theta, near, s * s, lo, hi, integ)
-        v = float(obj.value(theta, _near(problem, theta, points, 6 * sigma_f), sigma_f ** 2))
-        v += 0.0 if cfg.objective == "lsq" else 0.0
-        if cfg.objective == "robust":  # compare on the same point set: the far points count 1 each
-            v = v + (len(points) - len(_near(problem, theta, points, 6 * sigma_f)))
+        near = _near(problem, theta, points, 6 * sigma_f)
+        v = float(obj.value(theta, near, sigma_f ** 2))
+        if cfg.objective == "robust":  # compare on the whole cloud: each far point counts 1
+            v += len(points) - len(near)
         if v < best_v:
             best, best_v = theta, v
     t2 = time.perf_counter()
