@@ -20,7 +20,8 @@ FORMATS = {".ply": "ply", ".pcd": "pcd", ".xyz": "text", ".pts": "text", ".csv":
 
 @dataclass
 class Cloud:
-    """points : (n, 3) float64, metres, in the file's coordinates."""
+    """points : (n, 3) float64, metres, in the file's coordinates minus `offset` (zero unless
+    `recentred`)."""
 
     points: np.ndarray
     path: str
@@ -35,6 +36,31 @@ class Cloud:
         return {"path": self.path, "sha256": self.sha256, "points": int(len(self.points)),
                 "points_read": self.n_read, "non_finite_dropped": self.n_dropped,
                 "outside_roi": self.n_roi_removed, "offset": list(self.offset)}
+
+    def recentred(self, origin) -> "Cloud":
+        """The same cloud with `origin` (file coordinates) subtracted; `offset` records it."""
+        origin = np.asarray(origin, float)
+        pts = self.points - (origin - np.asarray(self.offset, float))
+        meta = dict(self.meta)
+        if "viewpoint" in meta:
+            meta["viewpoint"] = [float(v) for v in np.asarray(meta["viewpoint"]) - (origin - np.asarray(self.offset))]
+        return Cloud(pts, self.path, self.sha256, self.n_read, self.n_dropped, self.n_roi_removed,
+                     tuple(float(v) for v in origin), meta)
+
+
+RECENTRE_BEYOND = 1000.0  # m: farther than this from the origin, a cloud is fitted about its own centre
+
+
+def choose_origin(points: np.ndarray) -> tuple[float, float, float]:
+    """Where to re-centre: the box centre rounded to whole metres when the cloud lies more than
+    RECENTRE_BEYOND from the origin (georeferenced scans: UTM easting/northing), else the origin.
+    In float32 a 5e6 m coordinate resolves only 0.5 m; about the centre it resolves microns."""
+    if len(points) == 0:
+        return (0.0, 0.0, 0.0)
+    c = (points.min(0) + points.max(0)) / 2
+    if float(np.abs(c).max()) <= RECENTRE_BEYOND:
+        return (0.0, 0.0, 0.0)
+    return tuple(float(v) for v in np.round(c))
 
 
 def _sha256(path: Path) -> str:
@@ -69,7 +95,13 @@ def _read_pcd(path: Path) -> np.ndarray:
         fields = list(pc.fields)
         if not all(c in fields for c in "xyz"):
             raise InputError(f"PCD fields {fields} lack x, y or z", file=str(path))
-        return np.asarray(pc.numpy(("x", "y", "z")), np.float64)
+        pts = np.asarray(pc.numpy(("x", "y", "z")), np.float64)
+        md = pc.metadata
+        meta = {"organized": [int(md.width), int(md.height)]}
+        if md.height > 1:  # an organized cloud is one range image: every point seen from VIEWPOINT
+            meta["viewpoint"] = [float(v) for v in md.viewpoint[:3]]
+            meta["viewpoint_source"] = f"VIEWPOINT of an organized PCD ({md.width} x {md.height})"
+        return pts, meta
     except InputError:
         raise
     except Exception as e:
@@ -149,7 +181,9 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
     if kind is None:
         raise InputError(f"unknown cloud format '{p.suffix}'", file=path,
                          hint="supported: " + ", ".join(sorted(FORMATS)))
-    pts = _READERS[kind](p)
+    pts, meta = _READERS[kind](p), {}
+    if isinstance(pts, tuple):
+        pts, meta = pts
     n_read = len(pts)
     finite = np.isfinite(pts).all(axis=1)
     pts = pts[finite]
@@ -166,7 +200,7 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
                              f"(the cloud spans {span})", file=path)
         n_roi = int((~inside).sum())
         pts = pts[inside]
-    return Cloud(np.ascontiguousarray(pts), str(path), _sha256(p), n_read, int((~finite).sum()), n_roi)
+    return Cloud(np.ascontiguousarray(pts), str(path), _sha256(p), n_read, int((~finite).sum()), n_roi, meta=meta)
 
 
 def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000) -> float:

@@ -22,7 +22,7 @@ def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances,
                 as_json, no_step, settings_fn, roi_fn, values_fn) -> None:
     import numpy as np
 
-    from genfit.cloud import read_cloud
+    from genfit.cloud import choose_origin, read_cloud
     from genfit.compiler.lower import compile_problem
     from genfit.fit.objective import OBJECTIVES
     from genfit.fit.run import FitConfig, fit
@@ -53,7 +53,9 @@ def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances,
     region = roi_fn(roi)
     cloud = read_cloud(cloud_path, region)
     scan = ScanInfo.of(cloud.points)
-    problem = compile_problem(program, scan, sets_v, bounds_v, source_ref=model)
+    origin = choose_origin(cloud.points)
+    problem = compile_problem(program, scan, sets_v, bounds_v, source_ref=model, origin=origin)
+    cloud = cloud.recentred(origin)
     status, say = _progress()
     try:
         result = fit(problem, cloud, FitConfig(noise=eps, objective=objective, seed=seed, instances=n_inst,

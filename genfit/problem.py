@@ -126,6 +126,9 @@ class ParamSpec:
 class FitProblem:
     """A compiled model: parameters plus closures over theta (see DESIGN.md).
 
+    Parameters and parts are in the cloud's own frame; `points` given to the distance closures are
+    relative to `origin` (the re-centred cloud, see cloud.recentre).
+
     distance(theta, points) -> (n,) unsigned distance to the model surface (JAX, jit-able)
     sqdistance(theta, points) -> (n,) its square (smooth, what the objective uses)
     parts(theta) -> list of resolved parts (label, class, primitive dict), numpy
@@ -144,6 +147,7 @@ class FitProblem:
     part_labels: list[str] = field(default_factory=list)
     violation: Callable | None = None  # theta -> amount by which `require` constraints fail (>= 0)
     meta: dict[str, Any] = field(default_factory=dict)
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def bounds(self, theta) -> list[dict]:
         """Per-part axis-aligned boxes of the active parts at theta (for grid culling)."""

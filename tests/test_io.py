@@ -103,6 +103,22 @@ def test_cli_fit_writes_result_and_step(tmp_path):
     assert not list((tmp_path / "out").glob("*.tmp"))
 
 
+def test_georeferenced_cloud_is_recentred(tmp_path):
+    """A sphere at UTM magnitudes: fitted about the cloud's centre, reported in the file's frame."""
+    c = [500123.25, 5000456.5, 250.75]
+    r = run_cli("sample", "stdlib:sphere", "--set", "center=" + ",".join(map(str, c)), "--set", "radius=50cm",
+                "-n", "3000", "--noise", "0.002", "--outliers", "0.1", "--seed", "0", "-o", tmp_path / "s.ply")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("fit", "stdlib:sphere", tmp_path / "s.ply", "-o", tmp_path / "out", "--seed", "0", "--no-step")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert res["cloud"]["offset"] == [500123.0, 5000457.0, 251.0]
+    inst = res["instances"][0]
+    assert np.allclose(inst["params"]["center"], c, atol=2e-3, rtol=0)
+    assert np.allclose(inst["parts"][0]["primitive"]["center"], c, atol=2e-3, rtol=0)
+    assert abs(inst["params"]["radius"] - 0.5) < 2e-3 and inst["rms"] < 0.004
+
+
 def test_step_read_back_names(tmp_path):
     """STEP written from a result is read back by OCP's reader with the part paths as names."""
     from genfit.export.step import write_step

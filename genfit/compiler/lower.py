@@ -123,8 +123,13 @@ def _int_ranges(spec: ParamSpec) -> dict[str, tuple[int, int]]:
 
 
 def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None, bounds=None,
-                    source_ref: str = "") -> FitProblem:
-    """Build the FitProblem of `program` on `scan` with --set values and --bound ranges."""
+                    source_ref: str = "", origin=(0.0, 0.0, 0.0)) -> FitProblem:
+    """Build the FitProblem of `program` on `scan` with --set values and --bound ranges.
+
+    Parameters, `scan` and `parts(theta)` are in the cloud's own frame; the distance closures take
+    points relative to `origin` (a re-centred cloud), so georeferenced magnitudes never meet the
+    kernels."""
+    origin = jnp.asarray(np.asarray(origin, float))
     spec = build_spec(program, scan, dict(sets or {}), dict(bounds or {}))
     ev = Evaluator(program, scan, _int_ranges(spec))
     ev_fast = Evaluator(program, scan, _int_ranges(spec), arrays=True)
@@ -151,7 +156,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         parts = resolve(theta)
         rows = []
         for q in parts:
-            loc = (points - q.t) @ q.R
+            loc = (points - (q.t - origin)) @ q.R
             d2 = KERNELS[q.kind](q.p, loc)
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
         return jnp.stack(rows)
@@ -160,9 +165,9 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         rows = []
         for q in ev_fast.model_parts(values(theta)):
             if isinstance(q, PartArray):
-                rows.append(_array_sq(q, points))
+                rows.append(_array_sq(q, points, origin))
                 continue
-            d2 = KERNELS[q.kind](q.p, (points - q.t) @ q.R)
+            d2 = KERNELS[q.kind](q.p, (points - (q.t - origin)) @ q.R)
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
         return jnp.min(jnp.stack(rows), axis=0)
 
@@ -201,7 +206,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     labels = [q.label for q in resolve(mid)]
     _check_finite_structure(labels, program)
     return FitProblem(
-        model=program.main.name, source_ref=source_ref, spec=spec, scan=scan,
+        model=program.main.name, source_ref=source_ref, spec=spec, scan=scan, origin=tuple(float(v) for v in origin),
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
         part_sqdistance=jax.jit(part_sq), part_labels=labels, violation=jax.jit(violation),
         meta={"doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
@@ -210,16 +215,17 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     )
 
 
-def _array_sq(q: PartArray, points):
+def _array_sq(q: PartArray, points, origin):
     """Nearest-instance lookup: project each point on the row, evaluate that instance and its
     two neighbours. Exact while an instance's extent along the row stays below one spacing."""
     dt2 = jnp.maximum(jnp.dot(q.dt, q.dt), 1e-24)
     last = q.stop - 1
-    k = jnp.clip(jnp.round(((points - q.t0) @ q.dt) / dt2), q.start, last)
+    t0 = q.t0 - origin
+    k = jnp.clip(jnp.round(((points - t0) @ q.dt) / dt2), q.start, last)
     best = None
     for w in (-1.0, 0.0, 1.0):
         j = jnp.clip(k + w, q.start, last)
-        loc = (points - q.t0 - j[:, None] * q.dt) @ q.R
+        loc = (points - t0 - j[:, None] * q.dt) @ q.R
         d2 = KERNELS[q.kind](q.p, loc)
         best = d2 if best is None else jnp.minimum(best, d2)
     valid = q.stop > q.start
