@@ -52,9 +52,9 @@ def test_cylinder():
     assert prim["height"] > 1.2 - 0.02
 
 
-@pytest.mark.xfail(strict=True, reason="known trap: a row shifted by one column (4 of 5 found); "
-                   "integer neighbour moves are issue 3, part 5")
 def test_column_row_small():
+    """Seed 3 of this scan used to end in the shifted-row trap (4 of 5 columns); the integer
+    neighbour moves (fit.moves) get it out."""
     truth = dict(count=[5], first=[0, 0], last=[8, 0], radius=[0.3], base=[0], height=[4])
     pts = scan_of("stdlib:column_row", truth, 50000, 0.005, 0.2, 3)
     res, _ = fit_points("stdlib:column_row", pts, sets=dict(base=[0], height=[4]))

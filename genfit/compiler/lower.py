@@ -184,6 +184,12 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     def distance(theta, points):
         return jnp.sqrt(sqdistance(theta, points))
 
+    def part_frames(theta):
+        """(n_parts, 3) origins of the parts' frames (in the cloud's frame) and (n_parts,) activity."""
+        ps = resolve(theta)
+        return (jnp.stack([jnp.asarray(q.t, float) for q in ps]),
+                jnp.stack([jnp.asarray(q.mask, bool) for q in ps]))
+
     plane_size = scan.diag if scan is not None else 2.0
 
     def parts(theta) -> list[dict]:
@@ -209,6 +215,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         model=program.main.name, source_ref=source_ref, spec=spec, scan=scan, origin=tuple(float(v) for v in origin),
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
         part_sqdistance=jax.jit(part_sq), part_labels=labels, violation=jax.jit(violation),
+        part_frames=jax.jit(part_frames),
         meta={"doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
               "plane_size": plane_size,
               "meta": {m.key: _meta_value(ev, m) for m in program.main.meta}},

@@ -11,6 +11,7 @@ from genfit.cloud import Cloud, estimate_noise
 from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import make_objective, sigma_for_noise
+from genfit.fit.moves import IntegerMoves
 from genfit.fit.polish import polish
 from genfit.fit.search import anneal_search, distinct
 from genfit.fit.uncertainty import standard_errors
@@ -27,6 +28,7 @@ class FitConfig:
     seed: int = 0
     instances: int | str = 1            # N or "auto"
     subsample: int = 10000              # points seen by the global search
+    polish_subsample: int = 30000       # points on which candidates are polished and compared
     popsize: int = 15
     gens_per_stage: int = 40
     candidates: int = 2                 # distinct DE members carried into the polish
@@ -82,26 +84,54 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     pop, en = anneal_search(obj, sub, lo, hi, integ, de_sched, rng, popsize=cfg.popsize,
                             gens_per_stage=cfg.gens_per_stage, on_stage=stage, feasible=feasible)
+    moves = IntegerMoves(problem, lo, hi, integ)
+    s2_de = de_sched[-1] ** 2
     t1 = time.perf_counter()
     polish_sched = [s for s in sched if s <= de_sched[-1]]
     best, best_v = None, math.inf
+    # candidates are polished and compared on a larger subsample; the winner alone on every point
+    psub = points if len(points) <= cfg.polish_subsample else \
+        points[rng.choice(len(points), cfg.polish_subsample, replace=False)]
     for cand in distinct(pop, en, lo, hi, cfg.candidates):
-        theta = cand.copy()
+        theta = _improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible)
         for s in polish_sched:
-            near = _near(problem, theta, points, 5 * s)
+            near = _near(problem, theta, psub, 5 * s)
             if len(near) == 0:
                 break
             theta, _ = polish(obj, theta, near, s * s, lo, hi, integ)
-        near = _near(problem, theta, points, 6 * sigma_f)
+        near = _near(problem, theta, psub, 6 * sigma_f)
         v = float(obj.value(theta, near, sigma_f ** 2))
-        if cfg.objective == "robust":  # compare on the whole cloud: each far point counts 1
-            v += len(points) - len(near)
+        if cfg.objective == "robust":  # compare on the whole subsample: each far point counts 1
+            v += len(psub) - len(near)
         if v < best_v:
             best, best_v = theta, v
+    if len(psub) < len(points):
+        near = _near(problem, best, points, 5 * sigma_f)
+        if len(near):
+            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ)
+    near = _near(problem, best, points, 6 * sigma_f)
+    best_v = float(obj.value(best, near, sigma_f ** 2))
+    if cfg.objective == "robust":
+        best_v += len(points) - len(near)
     t2 = time.perf_counter()
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,
             "search_s": t1 - t0, "polish_s": t2 - t1, "history": history}
+
+
+def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasible, max_moves: int = 6):
+    """Greedy discrete neighbour moves (see fit.moves) while they lower the objective."""
+    v = float(obj.value(theta, points, s2))
+    for _ in range(max_moves):
+        cands = [c for c in moves.neighbours(theta) if feasible is None or bool(feasible(c[None])[0])]
+        if not cands:
+            break
+        vals = np.asarray(obj.batch(np.stack(cands), points, s2))
+        i = int(np.argmin(vals))
+        if not vals[i] < v:
+            break
+        theta, v = cands[i], float(vals[i])
+    return theta
 
 
 def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx: int) -> tuple[Instance, np.ndarray]:

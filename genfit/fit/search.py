@@ -12,40 +12,72 @@ from genfit.fit.objective import Objective
 
 def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                   integrality: np.ndarray, sigmas: list[float], rng: np.random.Generator,
-                  popsize: int = 15, gens_per_stage: int = 40, chunk: int = 64,
-                  on_stage=None, feasible=None) -> tuple[np.ndarray, np.ndarray]:
+                  popsize: int = 15, gens_per_stage: int = 40,
+                  on_stage=None, feasible=None, strata: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
+    The first (coarsest) stage runs once per stratum of the widest integer parameter (see
+    `strata_of`), each with its own population; the next stage starts from the best stratum's
+    population plus the best member of every other one. Paper 1 splits the domain the same way.
     Returns the final population (S, dim), sorted best first, and its energies (S,).
     """
     dim = len(lo)
     span = np.where(hi > lo, hi - lo, 1.0)
     n_pop = max(popsize * dim, 20)
-    pop = _feasible_init(n_pop, lo, span, integrality, rng, feasible)
-    energies = None
+    pop, energies = None, None
 
-    for k, sigma in enumerate(sigmas):
+    def run(sigma, pop, blo, bhi, gens):
         s2 = float(sigma) ** 2
 
         def func(x):  # x: (dim, S) from scipy's vectorized mode
-            xs = np.ascontiguousarray(x.T)
-            out = np.empty(len(xs))
-            for i in range(0, len(xs), chunk):
-                out[i:i + chunk] = np.asarray(obj.batch(xs[i:i + chunk], points, s2))
-            return out
+            return obj.values(np.ascontiguousarray(x.T), points, s2)
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = differential_evolution(
-                func, list(zip(lo, hi)), strategy="best1bin", maxiter=gens_per_stage, popsize=popsize,
+                func, list(zip(blo, bhi)), strategy="best1bin", maxiter=gens, popsize=popsize,
                 tol=1e-8, mutation=(0.5, 1.0), recombination=0.7, seed=int(rng.integers(2**31)),
-                polish=False, init=np.clip(pop, lo, hi), vectorized=True, updating="deferred",
+                polish=False, init=np.clip(pop, blo, bhi), vectorized=True, updating="deferred",
                 integrality=integrality if integrality.any() else None)
-        pop, energies = np.asarray(res.population), np.asarray(res.population_energies)
+        return np.asarray(res.population), np.asarray(res.population_energies)
+
+    for k, sigma in enumerate(sigmas):
+        if k == 0:
+            runs, parts = [], strata_of(lo, hi, integrality, strata)
+            gens = gens_per_stage if len(parts) == 1 else max(10, gens_per_stage // 2)
+            for blo, bhi in parts:
+                init = _feasible_init(n_pop, blo, np.where(bhi > blo, bhi - blo, 1.0), integrality, rng, feasible)
+                runs.append(run(sigma, init, blo, bhi, gens))
+            runs.sort(key=lambda r: float(np.min(r[1])))
+            pop, energies = runs[0]
+            if len(runs) > 1:  # keep the other strata's champions in play
+                worst = np.argsort(energies)[::-1][:len(runs) - 1]
+                for w, (p2, e2) in zip(worst, runs[1:]):
+                    pop[w], energies[w] = p2[np.argmin(e2)], np.min(e2)
+        else:
+            pop, energies = run(sigma, pop, lo, hi, gens_per_stage)
         if on_stage:
-            on_stage(k, sigma, float(res.fun))
+            on_stage(k, sigma, float(np.min(energies)))
     order = np.argsort(energies)
     return pop[order], energies[order]
+
+
+def strata_of(lo, hi, integrality, k: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Split the integer parameter with the widest relative range (a count: 2 .. 40) into k
+    geometric sub-ranges (2-4, 5-9, 10-19, 20-40); no split when no integer spans 2k values."""
+    width = np.where(integrality, hi - lo + 1, 0)
+    if k <= 1 or width.max(initial=0) < 2 * k:
+        return [(lo, hi)]
+    j = int(np.argmax(width / np.maximum(np.abs(lo), 1)))
+    edges = np.unique(np.round(np.geomspace(max(lo[j], 1), hi[j] + 1, k + 1)))
+    edges[0], edges[-1] = lo[j], hi[j] + 1
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        if b - 1 >= a:
+            blo, bhi = lo.copy(), hi.copy()
+            blo[j], bhi[j] = a, b - 1
+            out.append((blo, bhi))
+    return out
 
 
 def _feasible_init(n_pop, lo, span, integrality, rng, feasible, tries: int = 50) -> np.ndarray:

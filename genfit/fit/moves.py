@@ -1,0 +1,94 @@
+"""Discrete neighbour moves on integer parameters that count repeated parts.
+
+DE rarely changes a count and the positions that go with it in one step, so it settles on a
+row with one column too few (ten of eleven right, the eleventh missing) or one shifted by a
+column. A move sets the count to n +- 1 and re-solves the continuous parameters so that the parts
+already found stay where they are (the repeated part `column[k]` keeps its place as `column[k]`
+or `column[k + 1]`: growing or shrinking at either end), which places the new part by the
+model's own rule. Moves are kept while they lower the objective.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from genfit.jaxcfg import jax, jnp
+
+_INDEX = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+def _pairs(labels: list[str], shift: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (a, b): part a of the old candidate is part b of the new one (`name[k]` -> `name[k+shift]`)."""
+    where = {lab: i for i, lab in enumerate(labels)}
+    a, b = [], []
+    for i, lab in enumerate(labels):
+        m = _INDEX.match(lab)
+        if m:
+            j = where.get(f"{m.group(1)}[{int(m.group(2)) + shift}]")
+            if j is not None:
+                a.append(i)
+                b.append(j)
+    return np.asarray(a, int), np.asarray(b, int)
+
+
+class IntegerMoves:
+    def __init__(self, problem, lo: np.ndarray, hi: np.ndarray, integrality: np.ndarray):
+        self.frames = problem.part_frames
+        self.labels = problem.part_labels
+        self.lo, self.hi, self.integ = lo, hi, integrality
+        self.cont = np.flatnonzero(~integrality & (hi > lo))
+        self.ints = np.flatnonzero(integrality & (hi > lo))
+        self.ok = self.frames is not None and len(self.ints) > 0 and len(self.cont) > 0 and \
+            any(_INDEX.match(lab) for lab in self.labels)
+        if self.ok:
+            self._jac = jax.jit(jax.jacfwd(lambda th: self.frames(th)[0]))
+
+    def neighbours(self, theta: np.ndarray) -> list[np.ndarray]:
+        """Candidates with one integer parameter moved by +-1, the other parts kept in place."""
+        if not self.ok:
+            return []
+        t_old, m_old = (np.asarray(v) for v in self.frames(theta))
+        out = []
+        for j in self.ints:
+            for delta in (-1, 1):
+                n = theta[j] + delta
+                if n < self.lo[j] or n > self.hi[j]:
+                    continue
+                for shift in sorted({0, delta}):
+                    cand = theta.copy()
+                    cand[j] = n
+                    a, b = _pairs(self.labels, shift)
+                    x = self._solve(cand, t_old, m_old, a, b)
+                    if x is not None:
+                        out.append(x)
+        return out
+
+    def _solve(self, cand, t_old, m_old, a, b):
+        _, m_new = (np.asarray(v) for v in self.frames(cand))
+        keep = m_old[a] & m_new[b]
+        if keep.sum() < 2:
+            return None
+        a, b = a[keep], b[keep]
+        cont, lo, hi = self.cont, self.lo[self.cont], self.hi[self.cont]
+        target = t_old[a]
+
+        def res(u):
+            th = cand.copy()
+            th[cont] = u
+            return (np.asarray(self.frames(jnp.asarray(th))[0])[b] - target).ravel()
+
+        def jac(u):
+            th = cand.copy()
+            th[cont] = u
+            return np.asarray(self._jac(jnp.asarray(th)))[b][:, :, cont].reshape(-1, len(cont))
+
+        u0 = np.clip(cand[cont], lo, hi)
+        try:
+            r = least_squares(res, u0, jac=jac, bounds=(lo, hi), max_nfev=30)
+        except ValueError:
+            return None
+        out = cand.copy()
+        out[cont] = r.x
+        return out

@@ -1,0 +1,53 @@
+"""Integer neighbour moves and domain strata of the global search (fit.moves, fit.search)."""
+import numpy as np
+
+from conftest import scan_of
+
+
+def _row_problem():
+    from genfit.compiler.lower import compile_problem
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    return compile_problem(load_model("stdlib:column_row"), ScanInfo((-2, -2, 0), (10, 2, 4)),
+                           sets=dict(base=[0], height=[4]))
+
+
+def test_moves_grow_a_row_at_either_end():
+    from genfit.fit.moves import IntegerMoves
+    pb = _row_problem()
+    lo, hi = pb.spec.bounds()
+    mv = IntegerMoves(pb, lo, hi, pb.spec.integrality())
+    # 4 columns at x = 0, 2, 4, 6: growing by one keeps them and adds x = 8 (or x = -2)
+    theta = np.array([4, 0.0, 0.0, 6.0, 0.0, 0.3])
+    got = mv.neighbours(theta)
+
+    def has(x):
+        return any(np.allclose(c, x, atol=1e-6) for c in got)
+    assert has([5, 0, 0, 8, 0, 0.3]) and has([5, -2, 0, 6, 0, 0.3])
+    assert has([3, 0, 0, 4, 0, 0.3]) and has([3, 2, 0, 6, 0, 0.3])
+
+
+def test_improve_integers_leaves_the_shifted_row_trap():
+    from genfit.fit.moves import IntegerMoves
+    from genfit.fit.objective import make_objective
+    from genfit.fit.run import _improve_integers
+    pb = _row_problem()
+    truth = dict(count=[5], first=[0, 0], last=[8, 0], radius=[0.3], base=[0], height=[4])
+    pts = scan_of("stdlib:column_row", truth, 20000, 0.005, 0.2, 0)
+    lo, hi = pb.spec.bounds()
+    obj = make_objective(pb)
+    trap = np.array([4, 2.0, 0.0, 8.0, 0.0, 0.3])  # the last four columns: the first one missing
+    out = _improve_integers(obj, IntegerMoves(pb, lo, hi, pb.spec.integrality()), trap, pts, 0.01 ** 2, None)
+    assert out[0] == 5 and np.allclose(out[1:], [0, 0, 8, 0, 0.3], atol=1e-6)
+
+
+def test_strata_split_the_widest_count():
+    from genfit.fit.search import strata_of
+    lo, hi, integ = np.array([2.0, 0.0]), np.array([40.0, 1.0]), np.array([True, False])
+    parts = strata_of(lo, hi, integ, 4)
+    ranges = [(a[0], b[0]) for a, b in parts]
+    assert ranges[0][0] == 2 and ranges[-1][1] == 40
+    assert all(r1[0] == r0[1] + 1 for r0, r1 in zip(ranges, ranges[1:]))  # no gap, no overlap
+    assert any(a <= 11 <= b for a, b in ranges) and len(parts) == 4
+    assert all(np.array_equal(a[1:], lo[1:]) and np.array_equal(b[1:], hi[1:]) for a, b in parts)
+    assert len(strata_of(np.array([0.0]), np.array([3.0]), np.array([True]), 4)) == 1  # too narrow to split
