@@ -146,6 +146,7 @@ class FitProblem:
     part_sqdistance: Callable  # (theta, points) -> (n_parts, n) squared distance per part
     part_labels: list[str] = field(default_factory=list)
     violation: Callable | None = None  # theta -> amount by which `require` constraints fail (>= 0)
+    area: Callable | None = None  # theta -> total surface area of the active parts (m^2), JAX
     part_frames: Callable | None = None  # theta -> ((n_parts, 3) part origins, (n_parts,) active), JAX
     meta: dict[str, Any] = field(default_factory=dict)
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -47,9 +47,58 @@ def test_cylinder():
             math.sin(math.radians(20)) * math.sin(math.radians(-40)), math.cos(math.radians(20))]
     assert abs(prim["radius"] - 0.3) < 3e-3
     assert _ang(prim["axis"], axis) < 1.0
-    # an open tube longer than the data costs nothing (paper 1: "a taller column always collects
-    # more points"), so only the covered extent is determined: the tube must cover the data
-    assert prim["height"] > 1.2 - 0.02
+    # paper 1: "a taller column always collects more points" -- the area prior (fit.objective)
+    # stops an open tube from growing into empty space after stray points: the extent is the data's
+    assert abs(prim["height"] - 1.2) < 0.01
+    assert np.linalg.norm(np.subtract(prim["base"], truth["base"])) < 0.01
+
+
+def test_cone():
+    truth = dict(base=[0.1, -0.2, 0.0], tilt=[math.radians(15)], azimuth=[math.radians(70)], radius=[0.4],
+                 top=[0.15], height=[1.0])
+    pts = scan_of("stdlib:cone", truth, 10000, 0.003, 0.2, 0)
+    res, _ = fit_points("stdlib:cone", pts)
+    prim = res.instances[0].parts[0]["primitive"]
+    axis = np.array([math.sin(math.radians(15)) * math.cos(math.radians(70)),
+                     math.sin(math.radians(15)) * math.sin(math.radians(70)), math.cos(math.radians(15))])
+    assert _ang(prim["axis"], axis) < 1.0
+    # like an open tube, a frustum may run on past the data at either end: check the surface itself,
+    # the radius where the true base and top circles lie, and the axis passing through their centres
+    a = np.asarray(prim["axis"], float) / np.linalg.norm(prim["axis"])
+    b = np.asarray(prim["base"], float)
+    slope = (prim["top_radius"] - prim["radius"]) / prim["height"]
+    for centre, r_true in ((np.array(truth["base"]), 0.4), (np.array(truth["base"]) + axis, 0.15)):
+        s = (centre - b) @ a
+        assert np.linalg.norm(centre - b - s * a) < 3e-3           # on the fitted axis
+        assert abs(prim["radius"] + slope * s - r_true) < 3e-3      # the same radius there
+        assert -0.02 < s < prim["height"] + 0.02                     # inside the fitted frustum
+
+
+def test_torus():
+    truth = dict(center=[0.2, 0.1, -0.1], tilt=[math.radians(35)], azimuth=[math.radians(-60)], major=[0.5],
+                 minor=[0.12])
+    pts = scan_of("stdlib:torus", truth, 10000, 0.003, 0.2, 0)
+    res, _ = fit_points("stdlib:torus", pts)
+    p = res.instances[0].params
+    prim = res.instances[0].parts[0]["primitive"]
+    axis = [math.sin(math.radians(35)) * math.cos(math.radians(-60)),
+            math.sin(math.radians(35)) * math.sin(math.radians(-60)), math.cos(math.radians(35))]
+    assert np.linalg.norm(np.subtract(p["center"], truth["center"])) < 3e-3
+    assert abs(p["major"] - 0.5) < 2e-3 and abs(p["minor"] - 0.12) < 2e-3
+    assert _ang(prim["axis"], axis) < 1.0
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_box(seed):
+    truth = dict(center=[0.1, 0.2, 0.3], size=[0.8, 0.5, 0.3], yaw=[math.radians(20)], pitch=[math.radians(5)],
+                 roll=[math.radians(-10)])
+    pts = scan_of("stdlib:box", truth, 10000, 0.003, 0.2, seed)
+    res, _ = fit_points("stdlib:box", pts, seed=seed)
+    p = res.instances[0].params
+    assert np.allclose(p["center"], truth["center"], atol=3e-3)
+    assert np.allclose(p["size"], truth["size"], atol=3e-3)
+    for k in ("yaw", "pitch", "roll"):
+        assert abs(math.degrees(p[k] - truth[k][0])) < 1.0
 
 
 def test_column_row_small():
@@ -72,6 +121,8 @@ def test_stairway():
     p = res.instances[0].params
     assert p["steps"] == 6
     assert abs(p["rise"] - 0.17) < 3e-3 and abs(p["going"] - 0.28) < 3e-3
+    assert abs(p["width"] - 1.2) < 0.01  # treads do not run on sideways into empty space
+    assert np.linalg.norm(np.subtract(p["origin"], truth["origin"])) < 0.01
     dh = (math.degrees(p["heading"]) - 30 + 180) % 360 - 180
     assert abs(dh) < 1.0
 

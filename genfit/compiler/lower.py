@@ -10,7 +10,7 @@ from genfit.compiler.canonical import to_json
 from genfit.compiler.evaluate import Box, Evaluator, PartArray, PartInst
 from genfit.jaxcfg import jax, jnp
 from genfit.compiler.sample import sample_parts
-from genfit.compiler.sdf import KERNELS
+from genfit.compiler.sdf import AREAS, KERNELS
 from genfit.diagnostics import ModelError, UsageError
 from genfit.genmodel import ir
 from genfit.genmodel.units import TYPE_SIZE
@@ -184,6 +184,14 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     def distance(theta, points):
         return jnp.sqrt(sqdistance(theta, points))
 
+    def area(theta):
+        """Total surface area of the active parts (m^2; planes count 0)."""
+        total = jnp.asarray(0.0)
+        for q in resolve(theta):
+            a = AREAS[q.kind](q.p)
+            total = total + (a if q.mask is True else jnp.where(q.mask, a, 0.0))
+        return total
+
     def part_frames(theta):
         """(n_parts, 3) origins of the parts' frames (in the cloud's frame) and (n_parts,) activity."""
         ps = resolve(theta)
@@ -215,7 +223,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         model=program.main.name, source_ref=source_ref, spec=spec, scan=scan, origin=tuple(float(v) for v in origin),
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
         part_sqdistance=jax.jit(part_sq), part_labels=labels, violation=jax.jit(violation),
-        part_frames=jax.jit(part_frames),
+        part_frames=jax.jit(part_frames), area=jax.jit(area),
         meta={"doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
               "plane_size": plane_size,
               "meta": {m.key: _meta_value(ev, m) for m in program.main.meta}},

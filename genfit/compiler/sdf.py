@@ -80,3 +80,26 @@ def torus(p, q):
 
 KERNELS = {"plane": plane, "rectangle": rectangle, "disc": disc, "box": box,
            "cylinder": cylinder, "cone": cone, "sphere": sphere, "torus": torus}
+
+
+# Surface area of one instance from its packed parameters (m^2). A plane is unbounded: 0, it is
+# never penalised for its extent (see fit.objective's area term).
+_PI = 3.141592653589793
+
+
+def _cone_area(p):
+    r0, r1, h, caps = p[0], p[1], p[2], p[3]
+    side = _PI * (r0 + r1) * _sqrt(h * h + (r0 - r1) ** 2)
+    return side + jnp.where(caps > 0.5, _PI * (r0 * r0 + r1 * r1), 0.0)
+
+
+AREAS = {
+    "plane": lambda p: jnp.asarray(0.0),
+    "rectangle": lambda p: p[0] * p[1],
+    "disc": lambda p: _PI * p[0] ** 2,
+    "box": lambda p: 2 * (p[0] * p[1] + p[1] * p[2] + p[2] * p[0]),
+    "cylinder": lambda p: 2 * _PI * p[0] * p[1] + jnp.where(p[2] > 0.5, 2 * _PI * p[0] ** 2, 0.0),
+    "cone": _cone_area,
+    "sphere": lambda p: 4 * _PI * p[0] ** 2,
+    "torus": lambda p: 4 * _PI ** 2 * p[0] * p[1],
+}

@@ -10,7 +10,7 @@ import numpy as np
 from genfit.cloud import Cloud, estimate_noise
 from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
-from genfit.fit.objective import make_objective, sigma_for_noise
+from genfit.fit.objective import background_density, make_objective, sigma_for_noise
 from genfit.fit.moves import IntegerMoves
 from genfit.fit.polish import polish
 from genfit.fit.search import anneal_search, distinct
@@ -31,7 +31,9 @@ class FitConfig:
     polish_subsample: int = 30000       # points on which candidates are polished and compared
     popsize: int = 15
     gens_per_stage: int = 40
+    min_generations: int = 160          # DE generations in all, however few sigma stages there are
     candidates: int = 2                 # distinct DE members carried into the polish
+    sigma0: float = 0.01                # first sigma of the schedule, as a fraction of the scan diagonal
     min_inliers: int = 30
     progress: object = None             # callable(message: str) or None
     extra: dict = field(default_factory=dict)
@@ -62,13 +64,14 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     integ = problem.spec.integrality()
     sigma_f = sigma_for_noise(eps)
     diag = float(np.linalg.norm(points.max(0) - points.min(0)))
-    sigma0 = max(0.01 * diag, 4 * sigma_f)
+    sigma0 = max(cfg.sigma0 * diag, 4 * sigma_f)
     sched = _schedule(sigma0, sigma_f)
     sub = points if len(points) <= cfg.subsample else points[rng.choice(len(points), cfg.subsample, replace=False)]
+    rho_sub = background_density(points, len(sub))
     t0 = time.perf_counter()
     if problem.spec.dim == 0:
         best = np.zeros(0)
-        return {"theta": best, "value": float(obj.value(best, points, sigma_f ** 2)), "sigma": sigma_f,
+        return {"theta": best, "value": float(obj.value(best, points, sigma_f ** 2, background_density(points, len(points)))), "sigma": sigma_f,
                 "schedule": sched, "search_s": 0.0, "polish_s": 0.0, "history": []}
     history = []
 
@@ -83,7 +86,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         viol = jax.jit(jax.vmap(problem.violation))
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     pop, en = anneal_search(obj, sub, lo, hi, integ, de_sched, rng, popsize=cfg.popsize,
-                            gens_per_stage=cfg.gens_per_stage, on_stage=stage, feasible=feasible)
+                            gens_per_stage=max(cfg.gens_per_stage, -(-cfg.min_generations // len(de_sched))),
+                            on_stage=stage, feasible=feasible, rho=rho_sub)
     moves = IntegerMoves(problem, lo, hi, integ)
     s2_de = de_sched[-1] ** 2
     t1 = time.perf_counter()
@@ -92,15 +96,23 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     # candidates are polished and compared on a larger subsample; the winner alone on every point
     psub = points if len(points) <= cfg.polish_subsample else \
         points[rng.choice(len(points), cfg.polish_subsample, replace=False)]
+    rho_p, rho_all = background_density(points, len(psub)), background_density(points, len(points))
     for cand in distinct(pop, en, lo, hi, cfg.candidates):
-        theta = _improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible)
-        for s in polish_sched:
-            near = _near(problem, theta, psub, 5 * s)
-            if len(near) == 0:
-                break
-            theta, _ = polish(obj, theta, near, s * s, lo, hi, integ)
+        def stages(theta):
+            for s in polish_sched:
+                near = _near(problem, theta, psub, 5 * s)
+                if len(near) == 0:
+                    break
+                theta, _ = polish(obj, theta, near, s * s, lo, hi, integ, rho=rho_p)
+            return theta
+
+        theta = stages(_improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible, rho_sub))
+        # once polished, the parts sit where a move can extend them exactly: try the moves again
+        moved = _improve_integers(obj, moves, theta, sub, s2_de, feasible, rho_sub)
+        if not np.array_equal(moved, theta):
+            theta = stages(moved)
         near = _near(problem, theta, psub, 6 * sigma_f)
-        v = float(obj.value(theta, near, sigma_f ** 2))
+        v = float(obj.value(theta, near, sigma_f ** 2, rho_p))
         if cfg.objective == "robust":  # compare on the whole subsample: each far point counts 1
             v += len(psub) - len(near)
         if v < best_v:
@@ -108,9 +120,9 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     if len(psub) < len(points):
         near = _near(problem, best, points, 5 * sigma_f)
         if len(near):
-            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ)
+            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=rho_all)
     near = _near(problem, best, points, 6 * sigma_f)
-    best_v = float(obj.value(best, near, sigma_f ** 2))
+    best_v = float(obj.value(best, near, sigma_f ** 2, rho_all))
     if cfg.objective == "robust":
         best_v += len(points) - len(near)
     t2 = time.perf_counter()
@@ -119,14 +131,15 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             "search_s": t1 - t0, "polish_s": t2 - t1, "history": history}
 
 
-def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasible, max_moves: int = 6):
+def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasible, rho: float = 0.0,
+                      max_moves: int = 6):
     """Greedy discrete neighbour moves (see fit.moves) while they lower the objective."""
-    v = float(obj.value(theta, points, s2))
+    v = float(obj.value(theta, points, s2, rho))
     for _ in range(max_moves):
         cands = [c for c in moves.neighbours(theta) if feasible is None or bool(feasible(c[None])[0])]
         if not cands:
             break
-        vals = np.asarray(obj.batch(np.stack(cands), points, s2))
+        vals = np.asarray(obj.batch(np.stack(cands), points, s2, rho))
         i = int(np.argmin(vals))
         if not vals[i] < v:
             break

@@ -13,7 +13,7 @@ from genfit.fit.objective import Objective
 def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                   integrality: np.ndarray, sigmas: list[float], rng: np.random.Generator,
                   popsize: int = 15, gens_per_stage: int = 40,
-                  on_stage=None, feasible=None, strata: int = 4) -> tuple[np.ndarray, np.ndarray]:
+                  on_stage=None, feasible=None, strata: int = 4, rho: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
     The first (coarsest) stage runs once per stratum of the widest integer parameter (see
@@ -30,7 +30,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
         s2 = float(sigma) ** 2
 
         def func(x):  # x: (dim, S) from scipy's vectorized mode
-            return obj.values(np.ascontiguousarray(x.T), points, s2)
+            return obj.values(np.ascontiguousarray(x.T), points, s2, rho)
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -44,7 +44,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
     for k, sigma in enumerate(sigmas):
         if k == 0:
             runs, parts = [], strata_of(lo, hi, integrality, strata)
-            gens = gens_per_stage if len(parts) == 1 else max(10, gens_per_stage // 2)
+            gens = gens_per_stage if len(parts) == 1 else max(20, gens_per_stage // len(parts))
             for blo, bhi in parts:
                 init = _feasible_init(n_pop, blo, np.where(bhi > blo, bhi - blo, 1.0), integrality, rng, feasible)
                 runs.append(run(sigma, init, blo, bhi, gens))
