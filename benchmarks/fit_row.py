@@ -5,7 +5,6 @@ Prints a table and writes benchmarks/results/fit_row.json.
 """
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -14,6 +13,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+from _common import write_result  # noqa: E402
 
 from genfit.cloud import Cloud  # noqa: E402
 from genfit.compiler.lower import compile_problem  # noqa: E402
@@ -61,9 +63,4 @@ def main(seeds=range(10), n=200_000) -> dict:
 
 
 if __name__ == "__main__":
-    res = main()
-    path = HERE / "results" / "fit_row.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(res, indent=2))
-    tmp.replace(path)
-    print(f"wrote {path}")
+    write_result("fit_row", main())

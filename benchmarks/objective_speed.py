@@ -10,7 +10,6 @@ Prints a table and writes benchmarks/results/objective_speed.json. Timings are m
 """
 from __future__ import annotations
 
-import json
 import platform
 import sys
 import time
@@ -20,6 +19,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+from _common import write_result  # noqa: E402
 
 from genfit.compiler.lower import compile_problem  # noqa: E402
 from genfit.compiler.sample import synthetic_scan  # noqa: E402
@@ -97,9 +99,4 @@ def main(sizes=(100_000, 1_000_000), repeat=5) -> dict:
 
 
 if __name__ == "__main__":
-    res = main()
-    path = HERE / "results" / "objective_speed.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(res, indent=2))
-    tmp.replace(path)
-    print(f"wrote {path}")
+    write_result("objective_speed", main())

@@ -87,7 +87,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     pop, en = anneal_search(obj, sub, lo, hi, integ, de_sched, rng, popsize=cfg.popsize,
                             gens_per_stage=max(cfg.gens_per_stage, -(-cfg.min_generations // len(de_sched))),
-                            on_stage=stage, feasible=feasible, rho=rho_sub)
+                            on_stage=stage, feasible=feasible, rho=rho_sub,
+                            strata_gens=cfg.gens_per_stage)
     moves = IntegerMoves(problem, lo, hi, integ)
     s2_de = de_sched[-1] ** 2
     t1 = time.perf_counter()

@@ -13,7 +13,8 @@ from genfit.fit.objective import Objective
 def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                   integrality: np.ndarray, sigmas: list[float], rng: np.random.Generator,
                   popsize: int = 15, gens_per_stage: int = 40,
-                  on_stage=None, feasible=None, strata: int = 4, rho: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                  on_stage=None, feasible=None, strata: int = 4, rho: float = 0.0,
+                  strata_gens: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
     The first (coarsest) stage runs once per stratum of the widest integer parameter (see
@@ -44,7 +45,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
     for k, sigma in enumerate(sigmas):
         if k == 0:
             runs, parts = [], strata_of(lo, hi, integrality, strata)
-            gens = gens_per_stage if len(parts) == 1 else max(20, gens_per_stage // len(parts))
+            gens = strata_gens or gens_per_stage  # each stratum converges as far as a plain stage would
             for blo, bhi in parts:
                 init = _feasible_init(n_pop, blo, np.where(bhi > blo, bhi - blo, 1.0), integrality, rng, feasible)
                 runs.append(run(sigma, init, blo, bhi, gens))
