@@ -45,8 +45,10 @@ def _say(cfg: FitConfig, msg: str) -> None:
 
 
 def _schedule(sigma0: float, sigma_f: float, factor: float = 0.5) -> list[float]:
+    """sigma0, sigma0/2, ... then sigma_f; a stage within 1.5x of sigma_f is left out (it would
+    redo the final one)."""
     out, s = [], sigma0
-    while s > sigma_f * 1.0001:
+    while s > sigma_f * 1.5 or not out:
         out.append(s)
         s *= factor
     return out + [sigma_f]
