@@ -93,6 +93,7 @@ def test_cli_fit_writes_result_and_step(tmp_path):
     res = json.loads((tmp_path / "out" / "result.json").read_text())
     for key in ("genfit", "model", "cloud", "objective", "instances", "timing"):
         assert key in res
+    assert res["objective"]["area_prior"]["rho"] > 0 and "rho" in res["objective"]["formula"]
     inst = res["instances"][0]
     assert set(inst) >= {"id", "params", "stderr", "score", "inliers", "rms", "parts"}
     assert abs(inst["params"]["radius"] - 0.5) < 3e-3

@@ -210,8 +210,12 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         runs.append(run)
         remaining = remaining[~inl]
     t_end = time.perf_counter()
-    objective = {"type": cfg.objective, "formula": "sum 1 - exp(-d^2/sigma^2)" if cfg.objective == "robust"
-                 else "sum d^2", "noise": eps, "noise_source": eps_src, "sigma": sigma_for_noise(eps),
+    robust = cfg.objective == "robust"
+    prior = {"rho": background_density(points, len(points)),
+             "meaning": "A: model surface area (planes 0); rho: the scan's mean points per m^3"}
+    objective = {"type": cfg.objective,
+                 "formula": "sum 1 - exp(-d^2/sigma^2) + rho sqrt(pi) sigma A" if robust else "sum d^2",
+                 "area_prior": prior if robust else None, "noise": eps, "noise_source": eps_src, "sigma": sigma_for_noise(eps),
                  "sigma_schedule": runs[0]["schedule"] if runs else [],
                  "value": runs[0]["value"] if runs else None,
                  "history": runs[0]["history"] if runs else [],
