@@ -178,12 +178,14 @@ def fit(model: str = typer.Argument(..., help="a .gm file or stdlib:NAME"),
         objective: str = typer.Option("robust", "--objective", help="robust or lsq"),
         seed: int = typer.Option(0, "--seed"),
         as_json: bool = typer.Option(False, "--json", help="print result.json to stdout"),
-        no_step: bool = typer.Option(False, "--no-step", help="skip model.step")):
+        no_step: bool = typer.Option(False, "--no-step", help="skip model.step"),
+        exclude: List[str] = typer.Option([], "--exclude",
+                                          help="a result.json whose fitted parts' inliers are taken out first")):
     """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step."""
     def body():
         from genfit.commands import fit_command
         fit_command(model, cloud, outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
-                    no_step, _settings, _roi, _parse_values)
+                    no_step, _settings, _roi, _parse_values, exclude)
     _run(body)
 
 

@@ -6,7 +6,9 @@ import sys
 import time
 from pathlib import Path
 
-from genfit.diagnostics import FitFailure, UsageError
+from dataclasses import replace
+
+from genfit.diagnostics import FitFailure, InputError, UsageError
 
 
 def _progress():
@@ -19,7 +21,7 @@ def _progress():
 
 
 def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
-                as_json, no_step, settings_fn, roi_fn, values_fn) -> None:
+                as_json, no_step, settings_fn, roi_fn, values_fn, exclude=()) -> None:
     import numpy as np
 
     from genfit.cloud import choose_origin, read_cloud
@@ -52,6 +54,15 @@ def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances,
     sets_v, bounds_v = settings_fn(program, sets, bounds)
     region = roi_fn(roi)
     cloud = read_cloud(cloud_path, region)
+    excluded = []
+    for ex in exclude:
+        from genfit.exclude import explained
+        mask, summary = explained(cloud.points, ex)
+        if mask.all():
+            raise InputError(f"--exclude {ex} explains every point of the cloud: nothing is left to fit",
+                             file=cloud_path)
+        cloud = replace(cloud, points=np.ascontiguousarray(cloud.points[~mask]))
+        excluded.append(summary)
     scan = ScanInfo.of(cloud.points)
     origin = choose_origin(cloud.points)
     problem = compile_problem(program, scan, sets_v, bounds_v, source_ref=model, origin=origin)
@@ -69,7 +80,7 @@ def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances,
                     "fixed": {p.name: (p.fixed.tolist() if p.fixed is not None else p.default.tolist())
                               for p in problem.spec.params if not p.free}}
     result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
-                            "roi": list(region) if region else None, "plane_size": problem.meta["plane_size"]})
+                            "roi": list(region) if region else None, "exclude": excluded, "plane_size": problem.meta["plane_size"]})
     result.timing["wall_s"] = time.perf_counter() - t0
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():

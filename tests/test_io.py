@@ -150,3 +150,34 @@ def test_empty_roi_names_the_cloud_extent(good_ply):
     with pytest.raises(InputError, match=r"no points inside --roi 100,100,100,101,101,101 \(the cloud spans ") as ei:
         read_cloud(str(path), roi=(100, 100, 100, 101, 101, 101))
     assert "ok.ply" in ei.value.render()
+
+
+def test_exclude_pipeline_finds_the_mug(tmp_path, shared_data):
+    """PCL's tutorial pipeline: the table plane first (3 cm inliers), then the cylinder among the
+    points it does not explain: the mug, r ~ 0.040 m, axis along the table normal."""
+    f = shared_data / "pcl_table_mug" / "table_scene_mug_stereo_textured.pcd"
+    roi = "--roi=-10,-10,0,10,10,1.5"
+    r = run_cli("fit", "stdlib:plane", f, roi, "--noise", "0.01", "-o", tmp_path / "table", "--no-step")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("fit", "stdlib:cylinder", f, roi, "--bound", "radius=0.01..0.1", "--bound", "height=0.05..0.2",
+                "--exclude", tmp_path / "table" / "result.json", "-o", tmp_path / "mug", "--no-step")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "mug" / "result.json").read_text())
+    ex = res["settings"]["exclude"][0]
+    assert ex["points_removed"] > 120000 and abs(ex["threshold"] - 0.03) < 1e-3
+    c = res["instances"][0]["parts"][0]["primitive"]
+    a = np.asarray(c["axis"]) / np.linalg.norm(c["axis"])
+    table = np.array([-0.0161854, 0.837724, 0.545855])
+    table /= np.linalg.norm(table)
+    assert abs(c["radius"] - 0.040) < 0.003
+    assert np.degrees(np.arccos(min(1.0, abs(a @ table)))) < 15
+
+
+def test_exclude_bad_result_is_a_clear_error(tmp_path, good_ply):
+    good_ply = good_ply[0]
+    bad = tmp_path / "r.json"
+    bad.write_text("{ not json")
+    for path in (bad, tmp_path / "missing.json"):
+        r = run_cli("fit", "stdlib:sphere", good_ply, "--exclude", path, "-o", tmp_path / "o")
+        assert r.returncode == 1 and str(path) in r.stderr and "Traceback" not in r.stderr
+        assert not (tmp_path / "o" / "result.json").exists()
