@@ -16,6 +16,14 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Fit generative models (.gm) to 3D scans and export semantic CAD.")
 
 
+@app.callback()
+def _options(no_cache: bool = typer.Option(False, "--no-cache",
+                                           help="do not read or write the compiled-kernel cache "
+                                                "(~/.cache/genfit/xla or $GENFIT_CACHE_DIR)")):
+    if no_cache:
+        os.environ["GENFIT_NO_CACHE"] = "1"
+
+
 def _err(msg: str) -> None:
     sys.stderr.write(msg.rstrip("\n") + "\n")
 

@@ -181,3 +181,17 @@ def test_exclude_bad_result_is_a_clear_error(tmp_path, good_ply):
         r = run_cli("fit", "stdlib:sphere", good_ply, "--exclude", path, "-o", tmp_path / "o")
         assert r.returncode == 1 and str(path) in r.stderr and "Traceback" not in r.stderr
         assert not (tmp_path / "o" / "result.json").exists()
+
+
+def test_kernel_cache_and_no_cache(tmp_path, good_ply, monkeypatch):
+    env_dir = tmp_path / "cache"
+    monkeypatch.setenv("GENFIT_CACHE_DIR", str(env_dir))
+    r = run_cli("--no-cache", "fit", "stdlib:sphere", good_ply[0], "-o", tmp_path / "a", "--no-step")
+    assert r.returncode == 0, r.stderr
+    assert not env_dir.exists() or not any(env_dir.iterdir())
+    r = run_cli("fit", "stdlib:sphere", good_ply[0], "-o", tmp_path / "b", "--no-step")
+    assert r.returncode == 0, r.stderr
+    assert any(env_dir.iterdir())  # compiled kernels kept for the next run
+    a = json.loads((tmp_path / "a" / "result.json").read_text())["instances"][0]["params"]
+    b = json.loads((tmp_path / "b" / "result.json").read_text())["instances"][0]["params"]
+    assert a == b

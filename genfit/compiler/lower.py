@@ -156,7 +156,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         parts = resolve(theta)
         rows = []
         for q in parts:
-            loc = (points - (q.t - origin)) @ q.R
+            loc = to_local(points, q.t - origin, q.R)
             d2 = KERNELS[q.kind](q.p, loc)
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
         return jnp.stack(rows)
@@ -167,7 +167,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
             if isinstance(q, PartArray):
                 rows.append(_array_sq(q, points, origin))
                 continue
-            d2 = KERNELS[q.kind](q.p, (points - (q.t - origin)) @ q.R)
+            d2 = KERNELS[q.kind](q.p, to_local(points, q.t - origin, q.R))
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
         return jnp.min(jnp.stack(rows), axis=0)
 
@@ -230,17 +230,25 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     )
 
 
+def to_local(points, t, R):
+    """(points - t) @ R written out per component: element-wise, so XLA fuses it with the kernel.
+    As an (n, 3) x (3, 3) dot on CPU it cost ~20 ms per million points, 7x the cylinder kernel."""
+    d = points - t
+    return jnp.stack([d[:, 0] * R[0, k] + d[:, 1] * R[1, k] + d[:, 2] * R[2, k] for k in range(3)], axis=1)
+
+
 def _array_sq(q: PartArray, points, origin):
     """Nearest-instance lookup: project each point on the row, evaluate that instance and its
     two neighbours. Exact while an instance's extent along the row stays below one spacing."""
     dt2 = jnp.maximum(jnp.dot(q.dt, q.dt), 1e-24)
     last = q.stop - 1
     t0 = q.t0 - origin
-    k = jnp.clip(jnp.round(((points - t0) @ q.dt) / dt2), q.start, last)
+    d = points - t0
+    k = jnp.clip(jnp.round((d[:, 0] * q.dt[0] + d[:, 1] * q.dt[1] + d[:, 2] * q.dt[2]) / dt2), q.start, last)
     best = None
     for w in (-1.0, 0.0, 1.0):
         j = jnp.clip(k + w, q.start, last)
-        loc = (points - t0 - j[:, None] * q.dt) @ q.R
+        loc = to_local(points, t0 + j[:, None] * q.dt, q.R)
         d2 = KERNELS[q.kind](q.p, loc)
         best = d2 if best is None else jnp.minimum(best, d2)
     valid = q.stop > q.start
