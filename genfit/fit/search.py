@@ -23,7 +23,6 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
     Returns the final population (S, dim), sorted best first, and its energies (S,).
     """
     dim = len(lo)
-    span = np.where(hi > lo, hi - lo, 1.0)
     n_pop = max(popsize * dim, 20)
     pop, energies = None, None
 
@@ -65,7 +64,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
 
 def strata_of(lo, hi, integrality, k: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """Split the integer parameter with the widest relative range (a count: 2 .. 40) into k
-    geometric sub-ranges (2-4, 5-9, 10-19, 20-40); no split when no integer spans 2k values."""
+    geometric sub-ranges (2 .. 40 gives 2-3, 4-8, 9-18, 19-40); no split when no integer spans 2k values."""
     width = np.where(integrality, hi - lo + 1, 0)
     if k <= 1 or width.max(initial=0) < 2 * k:
         return [(lo, hi)]
