@@ -41,11 +41,8 @@ class Cloud:
         """The same cloud with `origin` (file coordinates) subtracted; `offset` records it."""
         origin = np.asarray(origin, float)
         pts = self.points - (origin - np.asarray(self.offset, float))
-        meta = dict(self.meta)
-        if "viewpoint" in meta:
-            meta["viewpoint"] = [float(v) for v in np.asarray(meta["viewpoint"]) - (origin - np.asarray(self.offset))]
         return Cloud(pts, self.path, self.sha256, self.n_read, self.n_dropped, self.n_roi_removed,
-                     tuple(float(v) for v in origin), meta)
+                     tuple(float(v) for v in origin), dict(self.meta))
 
 
 RECENTRE_BEYOND = 1000.0  # m: farther than this from the origin, a cloud is fitted about its own centre
@@ -95,13 +92,7 @@ def _read_pcd(path: Path) -> np.ndarray:
         fields = list(pc.fields)
         if not all(c in fields for c in "xyz"):
             raise InputError(f"PCD fields {fields} lack x, y or z", file=str(path))
-        pts = np.asarray(pc.numpy(("x", "y", "z")), np.float64)
-        md = pc.metadata
-        meta = {"organized": [int(md.width), int(md.height)]}
-        if md.height > 1:  # an organized cloud is one range image: every point seen from VIEWPOINT
-            meta["viewpoint"] = [float(v) for v in md.viewpoint[:3]]
-            meta["viewpoint_source"] = f"VIEWPOINT of an organized PCD ({md.width} x {md.height})"
-        return pts, meta
+        return np.asarray(pc.numpy(("x", "y", "z")), np.float64)
     except InputError:
         raise
     except Exception as e:
@@ -181,9 +172,7 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
     if kind is None:
         raise InputError(f"unknown cloud format '{p.suffix}'", file=path,
                          hint="supported: " + ", ".join(sorted(FORMATS)))
-    pts, meta = _READERS[kind](p), {}
-    if isinstance(pts, tuple):
-        pts, meta = pts
+    pts = _READERS[kind](p)
     n_read = len(pts)
     finite = np.isfinite(pts).all(axis=1)
     pts = pts[finite]
@@ -200,7 +189,7 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
                              f"(the cloud spans {span})", file=path)
         n_roi = int((~inside).sum())
         pts = pts[inside]
-    return Cloud(np.ascontiguousarray(pts), str(path), _sha256(p), n_read, int((~finite).sum()), n_roi, meta=meta)
+    return Cloud(np.ascontiguousarray(pts), str(path), _sha256(p), n_read, int((~finite).sum()), n_roi)
 
 
 def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000) -> float:

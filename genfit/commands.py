@@ -4,9 +4,8 @@ from __future__ import annotations
 import json
 import sys
 import time
-from pathlib import Path
-
 from dataclasses import replace
+from pathlib import Path
 
 from genfit.diagnostics import FitFailure, InputError, UsageError
 
@@ -54,9 +53,9 @@ def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances,
     sets_v, bounds_v = settings_fn(program, sets, bounds)
     region = roi_fn(roi)
     cloud = read_cloud(cloud_path, region)
+    from genfit.exclude import explained
     excluded = []
     for ex in exclude:
-        from genfit.exclude import explained
         mask, summary = explained(cloud.points, ex)
         if mask.all():
             raise InputError(f"--exclude {ex} explains every point of the cloud: nothing is left to fit",

@@ -2,10 +2,10 @@
 from __future__ import annotations
 
 import math
-
-import numpy as np
 from dataclasses import dataclass
 from typing import Callable
+
+import numpy as np
 
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
@@ -40,13 +40,12 @@ def _pad(points):
 
 @dataclass
 class Objective:
-    """value(theta, points, s2, rho), batch(thetas (S, dim), points, s2, rho) -> (S,),
+    """value(theta, points, s2, rho), values(thetas (S, dim), points, s2, rho) -> (S,),
     value_and_grad(theta, points, s2, rho); rho: background density of the area prior (see
     make_objective). Points are padded to `padded_size` with zero weight."""
 
     kind: str
     _value: Callable
-    _batch: Callable
     _vg: Callable
 
     def value(self, theta, points, s2, rho=0.0):
@@ -59,15 +58,6 @@ class Objective:
         p, w = _pad(points)
         p, w = jnp.asarray(p), jnp.asarray(w)
         return np.array([float(self._value(t, p, s2, w, rho)) for t in np.asarray(thetas, float)])
-
-    def batch(self, thetas, points, s2, rho=0.0):
-        p, w = _pad(points)
-        thetas = np.asarray(thetas, float)
-        k = len(thetas)
-        m = -(-k // 8) * 8  # a few batch shapes only
-        if m > k:
-            thetas = np.concatenate([thetas, np.repeat(thetas[:1], m - k, axis=0)])
-        return self._batch(thetas, p, s2, w, rho)[:k]
 
     def value_and_grad(self, theta, points, s2, rho=0.0):
         p, w = _pad(points)
@@ -112,5 +102,4 @@ def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
     value, grad = jax.jit(f), jax.jit(jax.grad(f))
     # not jax.value_and_grad: on XLA CPU its fused program returned NaN gradients for some point
     # counts (a stairway, 27,555 padded points) where jit(grad) is finite; one more forward pass
-    return Objective(kind, value, jax.jit(jax.vmap(f, in_axes=(0, None, None, None, None))),
-                     lambda *a: (value(*a), grad(*a)))
+    return Objective(kind, value, lambda *a: (value(*a), grad(*a)))

@@ -73,7 +73,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     t0 = time.perf_counter()
     if problem.spec.dim == 0:
         best = np.zeros(0)
-        return {"theta": best, "value": float(obj.value(best, points, sigma_f ** 2, background_density(points, len(points)))), "sigma": sigma_f,
+        rho_all = background_density(points, len(points))
+        return {"theta": best, "value": float(obj.value(best, points, sigma_f ** 2, rho_all)), "sigma": sigma_f,
                 "schedule": sched, "search_s": 0.0, "polish_s": 0.0, "history": []}
     history = []
 
@@ -100,34 +101,35 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     psub = points if len(points) <= cfg.polish_subsample else \
         points[rng.choice(len(points), cfg.polish_subsample, replace=False)]
     rho_p, rho_all = background_density(points, len(psub)), background_density(points, len(points))
-    for cand in distinct(pop, en, lo, hi, cfg.candidates):
-        def stages(theta):
-            for s in polish_sched:
-                near = _near(problem, theta, psub, 5 * s)
-                if len(near) == 0:
-                    break
-                theta, _ = polish(obj, theta, near, s * s, lo, hi, integ, rho=rho_p)
-            return theta
 
+    def stages(theta):
+        for s in polish_sched:
+            near = _near(problem, theta, psub, 5 * s)
+            if len(near) == 0:
+                break
+            theta, _ = polish(obj, theta, near, s * s, lo, hi, integ, rho=rho_p)
+        return theta
+
+    def score(theta, pts, rho):
+        """Objective over all of `pts` at the noise level: far points count 1 each (robust)."""
+        near = _near(problem, theta, pts, 6 * sigma_f)
+        v = float(obj.value(theta, near, sigma_f ** 2, rho))
+        return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
+
+    for cand in distinct(pop, en, lo, hi, cfg.candidates):
         theta = stages(_improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible, rho_sub))
         # once polished, the parts sit where a move can extend them exactly: try the moves again
         moved = _improve_integers(obj, moves, theta, sub, s2_de, feasible, rho_sub)
         if not np.array_equal(moved, theta):
             theta = stages(moved)
-        near = _near(problem, theta, psub, 6 * sigma_f)
-        v = float(obj.value(theta, near, sigma_f ** 2, rho_p))
-        if cfg.objective == "robust":  # compare on the whole subsample: each far point counts 1
-            v += len(psub) - len(near)
+        v = score(theta, psub, rho_p)
         if v < best_v:
             best, best_v = theta, v
     if len(psub) < len(points):
         near = _near(problem, best, points, 5 * sigma_f)
         if len(near):
             best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=rho_all)
-    near = _near(problem, best, points, 6 * sigma_f)
-    best_v = float(obj.value(best, near, sigma_f ** 2, rho_all))
-    if cfg.objective == "robust":
-        best_v += len(points) - len(near)
+    best_v = score(best, points, rho_all)
     t2 = time.perf_counter()
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,
@@ -142,7 +144,7 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
         cands = [c for c in moves.neighbours(theta) if feasible is None or bool(feasible(c[None])[0])]
         if not cands:
             break
-        vals = np.asarray(obj.batch(np.stack(cands), points, s2, rho))
+        vals = obj.values(np.stack(cands), points, s2, rho)
         i = int(np.argmin(vals))
         if not vals[i] < v:
             break
