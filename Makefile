@@ -23,6 +23,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
+	$(BIN)/pip install -q -e '.[bench]' || echo "bench extra (Open3D) not installed: its peer rows are skipped"
 	$(BIN)/python benchmarks/run_all.py
 
 clean:

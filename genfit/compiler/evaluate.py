@@ -224,9 +224,12 @@ class Evaluator:
         idx = "".join(f"[{int(self.expr(i, env))}]" for i in s.index)
         label = s.name + idx
         shapes = self.expr(s.shape, {**env, "__part__": s.name})
-        multi = len(shapes) > 1 or any(p.label for p in shapes)
+        multi = len(shapes) > 1 or any(getattr(p, "label", "") for p in shapes)
         out = []
         for k, p in enumerate(shapes):
+            if isinstance(p, PartArray):  # a composed model's loop, lowered for the distance only
+                out.append(replace(p, mask=_and(mask, p.mask)))
+                continue
             sub = label + "/" + (p.label or str(k)) if multi else label
             cls = s.cls or p.cls or model.cls or p.kind.capitalize()
             if multi and p.cls:

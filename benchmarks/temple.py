@@ -1,0 +1,158 @@
+"""The synthetic temple (examples/temple: 28 columns, platform, roof, 1 cm noise, 5% outliers) at
+N = 100k, 1M, 2M points, with peers in the same run on the same cloud:
+
+  objective : one evaluation of an 11-column row at the solution: genfit over every point (JAX,
+              nearest-instance lookup), genfit over the points within 5 sigma only (what grid
+              culling would visit; the rest count 1 each), numpy over every point (nearest column)
+  fit row   : `stdlib:column_row` with base and height set, from the standard bounds otherwise,
+              several seeds: wall time, count, worst centre and radius error against the nearer
+              long row
+  plane     : the dominant plane, genfit `stdlib:plane --noise 0.01` against Open3D's RANSAC
+              `segment_plane(0.03, 3, 1000)` (bench extra; skipped when Open3D is missing):
+              wall time and angle from +z (every large face of the temple is horizontal)
+
+Prints tables and writes benchmarks/results/temple.json (with peak RSS).
+"""
+from __future__ import annotations
+
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent / "examples" / "temple"))
+
+from _common import write_result  # noqa: E402
+from generate import ROWS, temple_points  # noqa: E402
+from objective_speed import median_time  # noqa: E402
+
+from genfit.cloud import Cloud  # noqa: E402
+from genfit.compiler.lower import compile_problem  # noqa: E402
+from genfit.fit.objective import make_objective  # noqa: E402
+from genfit.fit.run import FitConfig, fit  # noqa: E402
+from genfit.jaxcfg import jnp  # noqa: E402
+from genfit.load import load_model  # noqa: E402
+from genfit.problem import ScanInfo  # noqa: E402
+
+SIGMA = 0.012
+
+
+def _row_errors(p) -> tuple[float, float]:
+    """Worst centre error (m) against the nearer long row (either direction), radius error (m)."""
+    f, l, k = np.array(p["first"]), np.array(p["last"]), int(p["count"])
+    cs = [f + i / (k - 1) * (l - f) for i in range(k)]
+    best = np.inf
+    for name in ("north", "south"):
+        a, b, n = ROWS[name]
+        if n != k:
+            continue
+        truth = [np.array(a) + i / (n - 1) * (np.array(b) - np.array(a)) for i in range(n)]
+        for order in (cs, cs[::-1]):
+            best = min(best, max(float(np.linalg.norm(x - y)) for x, y in zip(order, truth)))
+    return best, abs(p["radius"] - 0.4)
+
+
+def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
+    pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[1.5], height=[8.0]))
+    obj = make_objective(pb)
+    a, b, _ = ROWS["north"]
+    theta = np.array([11, *a, *b, 0.4])
+    s2 = SIGMA ** 2
+    P, w = jnp.asarray(pts), jnp.ones(len(pts))
+    full = median_time(lambda: float(obj._value(theta, P, s2, w, 0.0)), repeat)
+    near = pts[np.asarray(pb.sqdistance(theta, pts)) < (5 * SIGMA) ** 2]
+    Pn, wn = jnp.asarray(near), jnp.ones(len(near))
+    culled = median_time(lambda: float(obj._value(theta, Pn, s2, wn, 0.0)) + (len(pts) - len(near)), repeat)
+    ref = median_time(lambda: _numpy_row(pts, a, b, s2), repeat)
+    v_full = float(obj._value(theta, P, s2, w, 0.0))
+    v_cull = float(obj._value(theta, Pn, s2, wn, 0.0)) + (len(pts) - len(near))
+    return {"genfit_full_ms": full * 1e3, "genfit_near_ms": culled * 1e3, "near_points": len(near),
+            "numpy_ms": ref * 1e3, "ratio_numpy_full": ref / full, "ratio_numpy_near": ref / culled,
+            "near_vs_full_rel": abs(v_cull - v_full) / v_full}
+
+
+def _numpy_row(pts, a, b, s2):
+    """numpy peer: nearest column of the row, open tubes from z = 1.5 to 9.5."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    u = b - a
+    i = np.clip(np.round((pts[:, :2] - a) @ u / (u @ u) * 10), 0, 10)
+    c = a + (i / 10)[:, None] * u
+    rho = np.hypot(pts[:, 0] - c[:, 0], pts[:, 1] - c[:, 1])
+    z = pts[:, 2] - 1.5
+    dz = np.maximum(np.maximum(-z, z - 8.0), 0.0)
+    return float(np.sum(-np.expm1(-((rho - 0.4) ** 2 + dz ** 2) / s2)))
+
+
+def fit_rows(pts: np.ndarray, seeds) -> list[dict]:
+    pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[1.5], height=[8.0]))
+    cloud = Cloud(pts, "synthetic temple", "", len(pts), 0)
+    out = []
+    for seed in seeds:
+        t = time.perf_counter()
+        res = fit(pb, cloud, FitConfig(seed=seed))
+        dt = time.perf_counter() - t
+        p = res.instances[0].params
+        ce, re = _row_errors(p)
+        out.append({"seed": seed, "count": int(p["count"]), "centre_mm": ce * 1e3, "radius_mm": re * 1e3,
+                    "fit_s": dt, "search_s": res.timing["search_s"], "polish_s": res.timing["polish_s"],
+                    "ok": bool(ce < 5e-4 and re < 2e-4)})
+    return out
+
+
+def planes(pts: np.ndarray) -> dict:
+    pb = compile_problem(load_model("stdlib:plane"), ScanInfo.of(pts))
+    cloud = Cloud(pts, "synthetic temple", "", len(pts), 0)
+    t = time.perf_counter()
+    res = fit(pb, cloud, FitConfig(noise=0.01, seed=0))
+    g_s = time.perf_counter() - t
+    n = np.asarray(res.instances[0].parts[0]["primitive"]["normal"])
+    out = {"genfit_s": g_s, "genfit_angle_deg": float(np.degrees(np.arccos(min(1.0, abs(n[2]) / np.linalg.norm(n)))))}
+    try:
+        import open3d as o3d
+    except Exception as e:  # the bench extra is optional (Open3D also needs libusb-1.0 on Debian)
+        out["open3d"] = f"not run: {type(e).__name__}: {e}"
+        return out
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    t = time.perf_counter()
+    model, _ = pc.segment_plane(0.03, 3, 1000)
+    out["open3d_s"] = time.perf_counter() - t
+    m = np.asarray(model[:3])
+    out["open3d_angle_deg"] = float(np.degrees(np.arccos(min(1.0, abs(m[2]) / np.linalg.norm(m)))))
+    out["ratio_open3d_s"] = out["open3d_s"] / g_s
+    return out
+
+
+def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
+    rows = []
+    for n in sizes:
+        pts = temple_points(n)
+        rows.append({"points": n, "objective": objective_row(pts), "fit_row": fit_rows(pts, seeds),
+                     "plane": planes(pts)})
+    print(f"{'points':>9} {'full ms':>8} {'near ms':>8} {'numpy ms':>9} {'numpy/full':>10} {'numpy/near':>10} {'near pts':>9}")
+    for r in rows:
+        o = r["objective"]
+        print(f"{r['points']:>9} {o['genfit_full_ms']:>8.2f} {o['genfit_near_ms']:>8.2f} {o['numpy_ms']:>9.1f} "
+              f"{o['ratio_numpy_full']:>10.1f} {o['ratio_numpy_near']:>10.1f} {o['near_points']:>9}")
+    print(f"\n{'points':>9} {'seed':>4} {'count':>5} {'centre mm':>9} {'radius mm':>9} {'fit s':>6} {'search s':>8} ok")
+    for r in rows:
+        for f in r["fit_row"]:
+            print(f"{r['points']:>9} {f['seed']:>4} {f['count']:>5} {f['centre_mm']:>9.2f} {f['radius_mm']:>9.3f} "
+                  f"{f['fit_s']:>6.1f} {f['search_s']:>8.1f} {'yes' if f['ok'] else 'NO'}")
+    print(f"\n{'points':>9} {'genfit s':>8} {'angle deg':>10} {'open3d s':>8} {'angle deg':>10} {'o3d/genfit':>10}")
+    for r in rows:
+        p = r["plane"]
+        o3 = (f"{p['open3d_s']:>8.2f} {p['open3d_angle_deg']:>10.4f} {p['ratio_open3d_s']:>10.2f}"
+              if "open3d_s" in p else p["open3d"])
+        print(f"{r['points']:>9} {p['genfit_s']:>8.2f} {p['genfit_angle_deg']:>10.4f} {o3}")
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\npeak RSS of the whole benchmark: {rss:.0f} MB")
+    return {"benchmark": "temple", "sigma": SIGMA, "rows": rows, "peak_rss_mb": rss}
+
+
+if __name__ == "__main__":
+    write_result("temple", main())
