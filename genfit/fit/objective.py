@@ -11,6 +11,7 @@ from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
 OBJECTIVES = ("robust", "lsq")
+FORWARD_MODE_MAX_DIM = 24
 
 
 def sigma_for_noise(eps: float) -> float:
@@ -26,10 +27,10 @@ def padded_size(n: int) -> int:
     return int(math.ceil(2 ** (math.ceil(4 * math.log2(n)) / 4)))
 
 
-def _pad(points):
+def _pad(points, size: int = 0):
     points = np.asarray(points, float)
     n = len(points)
-    m = padded_size(n)
+    m = max(padded_size(n), padded_size(size) if size else 0)
     w = np.zeros(m)
     w[:n] = 1.0
     if m > n:
@@ -47,20 +48,29 @@ class Objective:
     kind: str
     _value: Callable
     _vg: Callable
+    _batch: Callable
 
-    def value(self, theta, points, s2, rho=0.0):
-        p, w = _pad(points)
+    def value(self, theta, points, s2, rho=0.0, size: int = 0):
+        """size: pad to at least padded_size(size), so that changing subsets of one pool share a
+        compiled program (each new shape costs a trace, ~0.2 s)."""
+        p, w = _pad(points, size)
         return self._value(theta, p, s2, w, rho)
 
     def values(self, thetas, points, s2, rho=0.0):
-        """Objective of each row of thetas: one jitted call per candidate, which on CPU beats a
-        vmapped batch (measured: 64 candidates x 10k points, 34 ms against 53 ms)."""
+        """Objective of each row of thetas in one call: a jitted lax.map over the candidates (a
+        loop inside XLA, no dispatch per candidate). On CPU it beats both a Python loop of single
+        calls and a vmapped batch: 90 candidates x 10k points, 7.3 ms against 21 ms and 25 ms.
+        Batches are padded to a multiple of 16 (repeating the first row) to bound recompiles."""
+        thetas = np.asarray(thetas, float)
+        if len(thetas) == 0:
+            return np.zeros(0)
         p, w = _pad(points)
-        p, w = jnp.asarray(p), jnp.asarray(w)
-        return np.array([float(self._value(t, p, s2, w, rho)) for t in np.asarray(thetas, float)])
+        m = 16 * -(-len(thetas) // 16)
+        batch = np.concatenate([thetas, np.repeat(thetas[:1], m - len(thetas), axis=0)])
+        return np.asarray(self._batch(batch, p, s2, w, rho))[:len(thetas)]
 
-    def value_and_grad(self, theta, points, s2, rho=0.0):
-        p, w = _pad(points)
+    def value_and_grad(self, theta, points, s2, rho=0.0, size: int = 0):
+        p, w = _pad(points, size)
         return self._vg(theta, p, s2, w, rho)
 
 
@@ -99,7 +109,11 @@ def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
             return jnp.sum(w * sq(theta, points)) * (1 + jnp.where(v > 0, 1e3 * (1 + v), 0.0))
     else:
         raise ValueError(kind)
-    value, grad = jax.jit(f), jax.jit(jax.grad(f))
+    # forward mode for the few parameters of a model: on XLA CPU it is ~2x faster than reverse
+    # mode here (185k points: 31 ms against 60 ms), reverse mode's many n-sized temporaries cost
+    value = jax.jit(f)
+    grad = jax.jit(jax.jacfwd(f) if problem.spec.dim <= FORWARD_MODE_MAX_DIM else jax.grad(f))
+    batch = jax.jit(lambda thetas, *a: jax.lax.map(lambda t: f(t, *a), thetas))
     # not jax.value_and_grad: on XLA CPU its fused program returned NaN gradients for some point
     # counts (a stairway, 27,555 padded points) where jit(grad) is finite; one more forward pass
-    return Objective(kind, value, lambda *a: (value(*a), grad(*a)))
+    return Objective(kind, value, lambda *a: (value(*a), grad(*a)), batch)

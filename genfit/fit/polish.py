@@ -8,18 +8,19 @@ from genfit.fit.objective import Objective
 
 
 def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo: np.ndarray,
-           hi: np.ndarray, integrality: np.ndarray, maxiter: int = 100, rho: float = 0.0) -> tuple[np.ndarray, float]:
+           hi: np.ndarray, integrality: np.ndarray, maxiter: int = 100, rho: float = 0.0,
+           size: int = 0) -> tuple[np.ndarray, float]:
     """Minimise the objective over the continuous components of theta, from theta."""
     free = ~integrality & (hi > lo)
     if not free.any():
-        return theta, float(obj.value(theta, points, s2, rho))
+        return theta, float(obj.value(theta, points, s2, rho, size))
     base = np.array(theta, float)
     scale = np.where(hi > lo, hi - lo, 1.0)[free]
 
     def fg(u):
         x = base.copy()
         x[free] = lo[free] + u * scale
-        v, g = obj.value_and_grad(x, points, s2, rho)
+        v, g = obj.value_and_grad(x, points, s2, rho, size)
         g = np.asarray(g)[free] * scale
         return float(v), np.where(np.isfinite(g), g, 0.0)
 

@@ -110,10 +110,10 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             theta, _ = polish(obj, theta, near, s * s, lo, hi, integ, rho=rho_p)
         return theta
 
-    def score(theta, pts, rho):
+    def score(theta, pts, rho, size=0):
         """Objective over all of `pts` at the noise level: far points count 1 each (robust)."""
         near = _near(problem, theta, pts, 6 * sigma_f)
-        v = float(obj.value(theta, near, sigma_f ** 2, rho))
+        v = float(obj.value(theta, near, sigma_f ** 2, rho, size))
         return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
 
     for cand in distinct(pop, en, lo, hi, cfg.candidates):
@@ -125,11 +125,13 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         v = score(theta, psub, rho_p)
         if v < best_v:
             best, best_v = theta, v
+    size = len(psub)
     if len(psub) < len(points):
-        near = _near(problem, best, points, 5 * sigma_f)
+        near = _near(problem, best, points, 6 * sigma_f)
+        size = max(size, int(1.2 * len(near)))  # the score below reuses the same compiled size
         if len(near):
-            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=rho_all)
-    best_v = score(best, points, rho_all)
+            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=rho_all, size=size)
+    best_v = score(best, points, rho_all, size)
     t2 = time.perf_counter()
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,
