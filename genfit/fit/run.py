@@ -154,6 +154,20 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
     return theta
 
 
+def chance_inliers(problem: FitProblem, theta, points: np.ndarray, t: float) -> float:
+    """Inliers a candidate would collect from `points` spread evenly over their box: the density
+    n / V times its shell of half-width t, 2 t A (A the surface area; an unbounded plane counts
+    the box's V^(2/3)). --instances auto keeps an instance only with at least 2x that plus 5
+    Poisson standard deviations."""
+    ext = points.max(0) - points.min(0)
+    ext = np.maximum(ext, 0.01 * float(np.linalg.norm(ext)) + 1e-12)
+    vol = float(np.prod(ext))
+    area = float(problem.area(theta)) if problem.area is not None else 0.0
+    if area <= 0:
+        area = vol ** (2 / 3)
+    return len(points) / vol * 2 * t * area
+
+
 def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx: int) -> tuple[Instance, np.ndarray]:
     spec = problem.spec
     lo, hi = spec.bounds()
@@ -195,21 +209,25 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
             eps_src = "fallback (0.1% of the scan diagonal): the cloud has no measurable thickness"
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
     remaining = points
-    instances, runs = [], []
+    instances, runs, stop = [], [], None
     for idx in range(n_max):
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
         _say(cfg, f"instance {idx}: {len(remaining)} points")
         run = fit_one(problem, remaining, eps, cfg, rng)
         inst, inl = _instance(problem, run["theta"], remaining, eps, run["sigma"], idx)
-        if inst.inliers < cfg.min_inliers:
+        chance = chance_inliers(problem, run["theta"], remaining, INLIER_SIGMAS * run["sigma"])
+        by_chance = cfg.instances == "auto" and inst.inliers < 2 * chance + 5 * math.sqrt(chance)
+        if inst.inliers < cfg.min_inliers or by_chance:
             if idx == 0:
+                why = (f"no more than the {chance:.0f} that points spread evenly over the scan's box would put "
+                       "within the same distance" if by_chance else "")
                 raise FitFailure(f"no instance of {problem.model} found: the best candidate explains only "
-                                 f"{inst.inliers} points within {INLIER_SIGMAS * run['sigma'] * 1000:.1f} mm",
+                                 f"{inst.inliers} points within {INLIER_SIGMAS * run['sigma'] * 1000:.1f} mm"
+                                 + (f", {why}" if why else ""),
                                  file=cloud.path, hint="check --noise, the units of the cloud, or narrow --bound")
+            stop = {"instance": idx, "inliers": inst.inliers, "chance": chance}
             break
-        if cfg.instances == "auto" and idx > 0 and inst.inliers < 0.01 * len(points):
-            break  # a further instance explains less than 1% of the scan: noise and outliers
         instances.append(inst)
         runs.append(run)
         remaining = remaining[~inl]
@@ -227,4 +245,6 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     timing = {"total_s": t_end - t_start, "search_s": sum(r["search_s"] for r in runs),
               "polish_s": sum(r["polish_s"] for r in runs)}
     return FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
-                     settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample})
+                     settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample,
+                               **({"auto_stop": {**stop, "rule": "inliers < 2 chance + 5 sqrt(chance)"}}
+                                  if stop and cfg.instances == "auto" else {})})
