@@ -175,8 +175,9 @@ def sample(model: str = typer.Argument(...),
 
 
 @app.command()
-def fit(model: str = typer.Argument(..., help="a .gm file or stdlib:NAME"),
-        cloud: str = typer.Argument(..., help="PLY, PCD, XYZ/PTS/CSV, LAS/LAZ or E57"),
+def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
+                                         help="one or more models (.gm files or stdlib:NAME), then the cloud "
+                                              "(PLY, PCD, XYZ/PTS/CSV, LAS/LAZ or E57)"),
         outdir: Path = typer.Option(Path("out"), "-o", help="output folder"),
         set_: List[str] = typer.Option([], "--set", help="fix NAME=VALUE"),
         bound: List[str] = typer.Option([], "--bound", help="search NAME=LO..HI"),
@@ -189,10 +190,13 @@ def fit(model: str = typer.Argument(..., help="a .gm file or stdlib:NAME"),
         no_step: bool = typer.Option(False, "--no-step", help="skip model.step"),
         exclude: List[str] = typer.Option([], "--exclude",
                                           help="a result.json whose fitted parts' inliers are taken out first")):
-    """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step."""
+    """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step. With several models,
+    each is fitted and they are ranked (result.json `ranking`); the winner's fit is written."""
     def body():
         from genfit.commands import fit_command
-        fit_command(model, cloud, outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
+        if len(args) < 2:
+            raise UsageError("expected MODEL... CLOUD: at least one model, then the cloud", field="fit")
+        fit_command(args[:-1], args[-1], outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
                     no_step, _settings, _roi, _parse_values, exclude)
     _run(body)
 

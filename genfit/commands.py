@@ -8,6 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from genfit.diagnostics import FitFailure, InputError, UsageError
+from genfit.result import save_result
 
 
 def _progress():
@@ -19,19 +20,24 @@ def _progress():
     return status, (lambda msg: status.update(msg))
 
 
-def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
+RANKING_RULE = ("score = F + (k/2) ln N: BIC with the robust objective F (all N points, at the common "
+                "noise level) read as -ln L in nats; k free parameters; lowest first")
+
+
+def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
                 as_json, no_step, settings_fn, roi_fn, values_fn, exclude=()) -> None:
+    """Fit one model, or several (model selection: each fitted, ranked by RANKING_RULE, the winner's
+    result written with `ranking`)."""
+    import math
+
     import numpy as np
 
-    from genfit.cloud import choose_origin, read_cloud
-    from genfit.compiler.lower import compile_problem
+    from genfit.cloud import choose_origin, estimate_noise, read_cloud
     from genfit.fit.objective import OBJECTIVES
-    from genfit.fit.run import FitConfig, fit
     from genfit.load import load_model
-    from genfit.problem import ScanInfo
-    from genfit.result import save_result
 
     t0 = time.perf_counter()
+    models = [models] if isinstance(models, str) else list(models)
     if objective not in OBJECTIVES:
         raise UsageError(f"unknown objective '{objective}'", field="--objective", hint="robust or lsq")
     eps = None
@@ -49,8 +55,11 @@ def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances,
             raise UsageError("must be a positive integer or 'auto'", field="--instances")
     else:
         n_inst = "auto"
-    program = load_model(model)
-    sets_v, bounds_v = settings_fn(program, sets, bounds)
+    if len(models) > 1 and n_inst != 1:
+        raise UsageError("comparing models fits one instance of each", field="--instances",
+                         hint="leave --instances out, or fit the winner again with --instances")
+    programs = [load_model(m) for m in models]
+    given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
     cloud = read_cloud(cloud_path, region)
     from genfit.exclude import explained
@@ -62,24 +71,34 @@ def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances,
                              file=cloud_path)
         cloud = replace(cloud, points=np.ascontiguousarray(cloud.points[~mask]))
         excluded.append(summary)
-    scan = ScanInfo.of(cloud.points)
     origin = choose_origin(cloud.points)
-    problem = compile_problem(program, scan, sets_v, bounds_v, source_ref=model, origin=origin)
-    cloud = cloud.recentred(origin)
-    status, say = _progress()
-    try:
-        result = fit(problem, cloud, FitConfig(noise=eps, objective=objective, seed=seed, instances=n_inst,
-                                               progress=say))
-    finally:
-        if status:
-            status.stop()
-    result.model = {"name": program.main.name, "source": model, "file": program.file,
-                    "class": program.main.cls, "doc": program.main.doc,
-                    "free_parameters": problem.spec.names(),
-                    "fixed": {p.name: (p.fixed.tolist() if p.fixed is not None else p.default.tolist())
-                              for p in problem.spec.params if not p.free}}
-    result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
-                            "roi": list(region) if region else None, "exclude": excluded, "plane_size": problem.meta["plane_size"]})
+    noise_source = None
+    if eps is None and len(models) > 1:  # one noise level for all candidates: their scores compare
+        eps = estimate_noise(cloud.points - np.asarray(origin), np.random.default_rng(seed))
+        noise_source = "estimated (median thickness of 16-point neighbourhoods)"
+    fits = []
+    for model, program, (s_m, b_m) in zip(models, programs, given):
+        sets_v, bounds_v = settings_fn(program, s_m, b_m)
+        result, problem = _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective,
+                                     seed, n_inst)
+        result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
+                                "roi": list(region) if region else None, "exclude": excluded,
+                                "plane_size": problem.meta["plane_size"]})
+        fits.append((model, result, problem))
+    if len(fits) > 1:
+        n = len(cloud.points)
+        rows = []
+        for model, result, problem in fits:
+            k = problem.spec.dim
+            f = result.objective["value"]
+            rows.append({"model": model, "name": result.model["name"], "score": f + 0.5 * k * math.log(n),
+                         "objective": f, "parameters": k, "inliers": result.instances[0].inliers})
+        order = sorted(range(len(rows)), key=lambda i: rows[i]["score"])
+        model, result, problem = fits[order[0]]
+        result.settings["ranking"] = {"rule": RANKING_RULE, "points": n}
+        result.ranking = [rows[i] for i in order]
+    else:
+        model, result, problem = fits[0]
     result.timing["wall_s"] = time.perf_counter() - t0
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
@@ -92,6 +111,45 @@ def fit_command(model, cloud_path, outdir: Path, sets, bounds, noise, instances,
         sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
     else:
         _summary(result, outdir)
+
+
+def _split_settings(programs, sets, bounds):
+    """--set/--bound for several models: each goes to the models that declare the parameter; one
+    that no model declares is an error."""
+    from genfit.compiler.lower import _promoted
+    names = [{p.name for p in pr.main.params} | {n for n, _ in _promoted(pr)} for pr in programs]
+    out = []
+    for opts, flag in ((sets, "--set"), (bounds, "--bound")):
+        for o in opts or []:
+            k = o.split("=", 1)[0].strip()
+            if not any(k in ns for ns in names):
+                raise UsageError(f"none of the models has a parameter '{k}'", field=f"{flag} {k}")
+    for ns in names:
+        out.append(([o for o in sets or [] if o.split("=", 1)[0].strip() in ns],
+                    [o for o in bounds or [] if o.split("=", 1)[0].strip() in ns]))
+    return out
+
+
+def _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective, seed, n_inst):
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.run import FitConfig, fit
+    from genfit.problem import ScanInfo
+    scan = ScanInfo.of(cloud.points)
+    problem = compile_problem(program, scan, sets_v, bounds_v, source_ref=model, origin=origin)
+    local = cloud.recentred(origin)
+    status, say = _progress()
+    try:
+        result = fit(problem, local, FitConfig(noise=eps, noise_source=noise_source, objective=objective,
+                                               seed=seed, instances=n_inst, progress=say))
+    finally:
+        if status:
+            status.stop()
+    result.model = {"name": program.main.name, "source": model, "file": program.file,
+                    "class": program.main.cls, "doc": program.main.doc,
+                    "free_parameters": problem.spec.names(),
+                    "fixed": {p.name: (p.fixed.tolist() if p.fixed is not None else p.default.tolist())
+                              for p in problem.spec.params if not p.free}}
+    return result, problem
 
 
 def _summary(result, outdir: Path) -> None:
@@ -114,5 +172,13 @@ def _summary(result, outdir: Path) -> None:
                 t.add_row(k, ", ".join(fmt(x) for x in v), ", ".join(fmt(x) for x in se) if isinstance(se, list) else "")
             else:
                 t.add_row(k, fmt(v), fmt(se) if not isinstance(se, list) else "")
+        con.print(t)
+    if result.ranking:
+        t = Table(title="models ranked by F + (k/2) ln N (BIC-like; lowest first)")
+        for c in ("rank", "model", "score", "objective F", "k", "inliers"):
+            t.add_column(c, justify="right" if c != "model" else "left")
+        for i, r in enumerate(result.ranking):
+            t.add_row(str(i + 1), r["model"], f"{r['score']:.1f}", f"{r['objective']:.1f}", str(r["parameters"]),
+                      str(r["inliers"]))
         con.print(t)
     con.print(f"wrote {outdir / 'result.json'}" + ("" if not (outdir / "model.step").exists() else f", {outdir / 'model.step'}"))

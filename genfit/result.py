@@ -33,18 +33,22 @@ class FitResult:
     status: dict = field(default_factory=lambda: {"ok": True, "message": ""})
     settings: dict = field(default_factory=dict)
     genfit: str = __version__
+    ranking: list | None = None  # model selection: every candidate, best first (see commands.RANKING_RULE)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         order = ["genfit", "model", "cloud", "objective", "instances", "timing", "status", "settings"]
-        return {k: d[k] for k in order}
+        out = {k: d[k] for k in order}
+        if self.ranking is not None:
+            out["ranking"] = self.ranking
+        return out
 
     @staticmethod
     def from_dict(d: dict) -> "FitResult":
         inst = [Instance(**{k: i[k] for k in Instance.__dataclass_fields__}) for i in d["instances"]]
         return FitResult(d["model"], d["cloud"], d["objective"], inst, d.get("timing", {}),
                          d.get("status", {"ok": True, "message": ""}), d.get("settings", {}),
-                         d.get("genfit", "?"))
+                         d.get("genfit", "?"), d.get("ranking"))
 
 
 def write_atomic(path: Path, data: bytes) -> None:

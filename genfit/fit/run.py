@@ -24,6 +24,7 @@ INLIER_SIGMAS = 2.5  # a point within 2.5 sigma (about 3 noise levels) of the su
 @dataclass
 class FitConfig:
     noise: float | None = None          # eps in m; None: estimated from the cloud
+    noise_source: str | None = None     # how `noise` was obtained, when not from --noise
     objective: str = "robust"           # or "lsq"
     seed: int = 0
     instances: int | str = 1            # N or "auto"
@@ -201,7 +202,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         raise InputError(f"only {len(points)} points: too few to fit {problem.spec.dim} parameters",
                          file=cloud.path)
     if cfg.noise is not None:
-        eps, eps_src = float(cfg.noise), "given (--noise)"
+        eps, eps_src = float(cfg.noise), cfg.noise_source or "given (--noise)"
     else:
         eps, eps_src = estimate_noise(points, rng), "estimated (median thickness of 16-point neighbourhoods)"
         if not eps > 0:
