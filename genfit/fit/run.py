@@ -131,7 +131,9 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         near = _near(problem, best, points, 6 * sigma_f)
         size = max(size, int(1.2 * len(near)))  # the score below reuses the same compiled size
         if len(near):
-            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=rho_all, size=size)
+            # paper 1's sum alone: the area prior chose the extents; its constant pull on the surface
+            # area would bias radii by about one standard error at 50k points (benchmarks/uncertainty.py)
+            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=0.0, size=size)
     best_v = score(best, points, rho_all, size)
     t2 = time.perf_counter()
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
@@ -174,7 +176,7 @@ def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx:
     lo, hi = spec.bounds()
     d = np.asarray(problem.distance(theta, points))
     inl = d < INLIER_SIGMAS * sigma
-    se = standard_errors(problem, theta, points[inl], spec.integrality(), lo, hi)
+    se = standard_errors(problem, theta, points, sigma, spec.integrality(), lo, hi)
     names = spec.free
     stderr, k = {}, 0
     for p in names:

@@ -1,4 +1,14 @@
-"""Standard errors from the curvature at the optimum: Gauss-Newton on the inlier distances."""
+"""Standard errors at the optimum: the sandwich (M-estimator) covariance of the robust objective.
+
+For F = sum_i rho(d_i), rho(d) = 1 - exp(-d^2/sigma^2), the estimate's asymptotic covariance is
+H^-1 B H^-1 (Huber, Robust Statistics, ch. 6) with J_i = d d_i / d theta,
+    H = sum_i rho''(d_i) J_i J_i^T   (Gauss-Newton: the curvature of d itself left out)
+    B = sum_i rho'(d_i)^2 J_i J_i^T.
+Points far from the surface have rho' ~ 0 and drop out, points near it are weighed as the fit
+weighed them, and the noise level needs no separate estimate. Where H is not positive definite
+(an optimum the objective barely holds), we fall back to least squares on the inliers,
+s^2 (J^T J)^-1 with s^2 their dof-corrected mean squared distance.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -6,41 +16,73 @@ import numpy as np
 from genfit.jaxcfg import jax
 from genfit.problem import FitProblem
 
+CUT = 4.0  # points beyond CUT sigma carry exp(-16) of the weight: left out
 
-def standard_errors(problem: FitProblem, theta: np.ndarray, inliers: np.ndarray,
+
+def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, sigma: float,
                     integrality: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """stderr (dim,) of theta: cov = s^2 (J^T J)^-1 with J = d(distance)/d(theta) over the inlier
-    points and s^2 their mean squared distance (dof-corrected). Integers and parameters held at
-    a bound get 0; directions the data do not determine get inf."""
+    """stderr (dim,) of theta from the points near the model (see module doc). Integers and
+    parameters held at a bound get 0; directions the data do not determine get inf."""
     dim = len(theta)
     out = np.zeros(dim)
     free = ~integrality & (hi > lo)
-    n = len(inliers)
-    if not free.any() or n <= free.sum():
+    d_all = np.asarray(problem.distance(theta, points))
+    near = points[d_all < CUT * sigma]
+    k = int(free.sum())
+    if not free.any() or len(near) <= k:
         out[free] = np.inf
         return out
     jac = jax.jit(jax.jacfwd(problem.distance, argnums=0))
-    J = np.zeros((0, dim))
-    d_all = []
-    for i in range(0, n, 20000):
-        chunk = inliers[i:i + 20000]
-        J = np.vstack([J, np.asarray(jac(theta, chunk))])
-        d_all.append(np.asarray(problem.distance(theta, chunk)))
-    d = np.concatenate(d_all)
-    J = J[:, free]
-    k = int(free.sum())
-    s2 = float(np.sum(d ** 2) / max(n - k, 1))
-    JtJ = J.T @ J
-    try:
-        w, V = np.linalg.eigh(JtJ)
-    except np.linalg.LinAlgError:
+    J, d = [], []
+    for i in range(0, len(near), 20000):
+        chunk = near[i:i + 20000]
+        J.append(np.asarray(jac(theta, chunk)))
+        d.append(np.asarray(problem.distance(theta, chunk)))
+    J, d = np.vstack(J)[:, free], np.concatenate(d)
+    s2 = sigma * sigma
+    e = np.exp(-d * d / s2)
+    psi = 2 * d / s2 * e                      # rho'(d)
+    dpsi = 2 / s2 * (1 - 2 * d * d / s2) * e  # rho''(d)
+    H = (J * dpsi[:, None]).T @ J
+    B = (J * (psi * psi)[:, None]).T @ J
+    cov = _sandwich(H, B)
+    if cov is None:
+        inl = d < 2.5 * sigma
+        Ji = J[inl]
+        s2_ls = float(np.sum(d[inl] ** 2) / max(int(inl.sum()) - k, 1))
+        cov = _pinv_psd(Ji.T @ Ji)
+        if cov is not None:
+            cov = cov * s2_ls
+    if cov is None:
         out[free] = np.inf
         return out
-    tiny = w.max() * 1e-12 if w.size and w.max() > 0 else 1.0
-    inv_w = np.where(w > tiny, 1.0 / np.maximum(w, tiny), np.inf)
-    var = np.einsum("ij,j,ij->i", V, np.where(np.isinf(inv_w), 0, inv_w), V) * s2
-    undetermined = (np.abs(V[:, np.isinf(inv_w)]) > 1e-6).any(axis=1) if np.isinf(inv_w).any() else np.zeros(k, bool)
-    se = np.sqrt(np.maximum(var, 0))
-    se[undetermined] = np.inf
+    se = np.sqrt(np.maximum(np.diag(cov), 0))
+    se[~np.isfinite(np.diag(cov))] = np.inf
     out[free] = se
     return out
+
+
+def _sandwich(H, B):
+    try:
+        w, V = np.linalg.eigh(H)
+    except np.linalg.LinAlgError:
+        return None
+    if not w.size or w.min() <= 1e-12 * max(w.max(), 1e-300):
+        return None
+    Hi = (V / w) @ V.T
+    return Hi @ B @ Hi
+
+
+def _pinv_psd(M):
+    """Inverse of a PSD matrix with undetermined directions set to inf variance."""
+    try:
+        w, V = np.linalg.eigh(M)
+    except np.linalg.LinAlgError:
+        return None
+    tiny = w.max() * 1e-12 if w.size and w.max() > 0 else 1.0
+    inv = np.where(w > tiny, 1.0 / np.maximum(w, tiny), 0.0)
+    cov = (V * inv) @ V.T
+    bad = (np.abs(V[:, w <= tiny]) > 1e-6).any(axis=1) if (w <= tiny).any() else np.zeros(len(w), bool)
+    cov[bad, :] = np.inf
+    cov[:, bad] = np.inf
+    return cov
