@@ -185,10 +185,14 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         return jnp.sqrt(sqdistance(theta, points))
 
     def area(theta):
-        """Total surface area of the active parts (m^2; planes count 0)."""
+        """Total surface area of the active parts (m^2; planes count 0). A loop lowered to a part
+        array counts one instance's area times its count: a handful of operations instead of one
+        set per possible instance (on XLA CPU each small operation costs ~0.1 us)."""
         total = jnp.asarray(0.0)
-        for q in resolve(theta):
+        for q in ev_fast.model_parts(values(theta)):
             a = AREAS[q.kind](q.p)
+            if isinstance(q, PartArray):
+                a = a * jnp.maximum(q.stop - q.start, 0)
             total = total + (a if q.mask is True else jnp.where(q.mask, a, 0.0))
         return total
 
