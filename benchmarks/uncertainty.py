@@ -63,7 +63,7 @@ def run_case(name: str, reps: int, n: int) -> dict:
     truth = _components(name, {k: (v[0] if len(v) == 1 else v) for k, v in case["truth"].items()},
                         {k: (0.0 if len(v) == 1 else [0.0] * len(v)) for k, v in case["truth"].items()})
     hits = {k: 0 for k in truth}
-    used, times, wrong = 0, [], 0
+    used, times, wrong, wrong_counts = 0, [], 0, []
     z = {k: [] for k in truth}
     for r in range(reps):
         pts = synthetic_scan(sampler.parts(np.zeros(0)), n, case["noise"], case["outliers"], np.random.default_rng(1000 + r))
@@ -74,6 +74,7 @@ def run_case(name: str, reps: int, n: int) -> dict:
         inst = res.instances[0]
         if inst.params.get("count", inst.params.get("steps")) != case["truth"].get("count", case["truth"].get("steps"))[0]:
             wrong += 1  # a wrong count is a search failure, not a stderr question
+            wrong_counts.append(inst.params.get("count", inst.params.get("steps")))
             continue
         got = _components(name, inst.params, inst.stderr)
         used += 1
@@ -88,7 +89,7 @@ def run_case(name: str, reps: int, n: int) -> dict:
                 z[k].append(d / e)
     rows = [{"parameter": k, "within_2se": hits[k] / max(used, 1),
              "rms_z": float(np.sqrt(np.mean(np.square(z[k])))) if z[k] else None} for k in truth]
-    return {"model": name, "reps": reps, "points": n, "used": used, "wrong_count": wrong,
+    return {"model": name, "reps": reps, "points": n, "used": used, "wrong_count": wrong, "wrong_counts": wrong_counts,
             "median_fit_s": float(np.median(times)), "parameters": rows,
             "worst_within_2se": min(r["within_2se"] for r in rows)}
 
