@@ -116,8 +116,8 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
 def _split_settings(programs, sets, bounds):
     """--set/--bound for several models: each goes to the models that declare the parameter; one
     that no model declares is an error."""
-    from genfit.compiler.lower import _promoted
-    names = [{p.name for p in pr.main.params} | {n for n, _ in _promoted(pr)} for pr in programs]
+    from genfit.compiler.lower import promoted_params
+    names = [{p.name for p in pr.main.params} | {n for n, _ in promoted_params(pr)} for pr in programs]
     out = []
     for opts, flag in ((sets, "--set"), (bounds, "--bound")):
         for o in opts or []:

@@ -54,7 +54,7 @@ def _fmt(a) -> str:
     return ", ".join(f"{x:g}" for x in a)
 
 
-def _promoted(program: ir.Program) -> list[tuple[str, ir.Param]]:
+def promoted_params(program: ir.Program) -> list[tuple[str, ir.Param]]:
     """Free parameters of composed models left unbound at a top-level part: 'part.param'."""
     out = []
     for s in program.main.body:
@@ -68,7 +68,7 @@ def _promoted(program: ir.Program) -> list[tuple[str, ir.Param]]:
 def build_spec(program: ir.Program, scan: ScanInfo | None, sets: dict[str, list[float]],
                bounds: dict[str, tuple[list[float], list[float]]]) -> ParamSpec:
     ev = Evaluator(program, scan, {})
-    decls = [(p.name, p) for p in program.main.params] + _promoted(program)
+    decls = [(p.name, p) for p in program.main.params] + promoted_params(program)
     names = [n for n, _ in decls]
     for k in list(sets) + list(bounds):
         if k not in names:

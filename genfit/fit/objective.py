@@ -58,8 +58,9 @@ class Objective:
 
     def values(self, thetas, points, s2, rho=0.0):
         """Objective of each row of thetas in one call: a jitted lax.map over the candidates (a
-        loop inside XLA, no dispatch per candidate). On CPU it beats both a Python loop of single
-        calls and a vmapped batch: 90 candidates x 10k points, 7.3 ms against 21 ms and 25 ms.
+        loop inside XLA, no dispatch per candidate). On CPU it beats a Python loop of single calls
+        (90 candidates x 10k points: 7.3 ms against 21 ms) and a vmapped batch (5.4 against 7.3 ms
+        in float32).
         Batches are padded to a multiple of 16 (repeating the first row) to bound recompiles."""
         thetas = np.asarray(thetas, float)
         if len(thetas) == 0:
@@ -74,12 +75,17 @@ class Objective:
         return self._vg(theta, p, s2, w, rho)
 
 
-def background_density(points: np.ndarray, n_represented: int) -> float:
-    """Points per m^3 if `n_represented` points filled the cloud's box evenly (each side at least
-    1% of the diagonal, so a flat scan still has a volume)."""
+def box_volume(points: np.ndarray) -> float:
+    """Volume of the points' box (m^3), each side at least 1% of the diagonal, so a flat scan
+    still has a volume."""
     ext = points.max(0) - points.min(0)
     ext = np.maximum(ext, 0.01 * float(np.linalg.norm(ext)) + 1e-12)
-    return float(n_represented / np.prod(ext))
+    return float(np.prod(ext))
+
+
+def background_density(points: np.ndarray, n_represented: int) -> float:
+    """Points per m^3 if `n_represented` points filled the cloud's box evenly (see box_volume)."""
+    return float(n_represented / box_volume(points))
 
 
 def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:

@@ -10,7 +10,7 @@ import numpy as np
 from genfit.cloud import Cloud, estimate_noise
 from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
-from genfit.fit.objective import background_density, make_objective, sigma_for_noise
+from genfit.fit.objective import background_density, box_volume, make_objective, sigma_for_noise
 from genfit.fit.moves import IntegerMoves
 from genfit.fit.polish import polish
 from genfit.fit.search import anneal_search, distinct
@@ -162,9 +162,7 @@ def chance_inliers(problem: FitProblem, theta, points: np.ndarray, t: float) -> 
     n / V times its shell of half-width t, 2 t A (A the surface area; an unbounded plane counts
     the box's V^(2/3)). --instances auto keeps an instance only with at least 2x that plus 5
     Poisson standard deviations."""
-    ext = points.max(0) - points.min(0)
-    ext = np.maximum(ext, 0.01 * float(np.linalg.norm(ext)) + 1e-12)
-    vol = float(np.prod(ext))
+    vol = box_volume(points)
     area = float(problem.area(theta)) if problem.area is not None else 0.0
     if area <= 0:
         area = vol ** (2 / 3)
@@ -223,7 +221,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         by_chance = cfg.instances == "auto" and inst.inliers < 2 * chance + 5 * math.sqrt(chance)
         if inst.inliers < cfg.min_inliers or by_chance:
             if idx == 0:
-                why = (f"no more than the {chance:.0f} that points spread evenly over the scan's box would put "
+                why = (f"hardly more than the {chance:.0f} that points spread evenly over the scan's box would put "
                        "within the same distance" if by_chance else "")
                 raise FitFailure(f"no instance of {problem.model} found: the best candidate explains only "
                                  f"{inst.inliers} points within {INLIER_SIGMAS * run['sigma'] * 1000:.1f} mm"

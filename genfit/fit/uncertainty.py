@@ -27,18 +27,14 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     out = np.zeros(dim)
     free = ~integrality & (hi > lo)
     d_all = np.asarray(problem.distance(theta, points))
-    near = points[d_all < CUT * sigma]
+    keep = d_all < CUT * sigma
+    near, d = points[keep], d_all[keep]
     k = int(free.sum())
     if not free.any() or len(near) <= k:
         out[free] = np.inf
         return out
     jac = jax.jit(jax.jacfwd(problem.distance, argnums=0))
-    J, d = [], []
-    for i in range(0, len(near), 20000):
-        chunk = near[i:i + 20000]
-        J.append(np.asarray(jac(theta, chunk)))
-        d.append(np.asarray(problem.distance(theta, chunk)))
-    J, d = np.vstack(J)[:, free], np.concatenate(d)
+    J = np.vstack([np.asarray(jac(theta, near[i:i + 20000])) for i in range(0, len(near), 20000)])[:, free]
     s2 = sigma * sigma
     e = np.exp(-d * d / s2)
     psi = 2 * d / s2 * e                      # rho'(d)
