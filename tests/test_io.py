@@ -173,6 +173,26 @@ def test_exclude_pipeline_finds_the_mug(tmp_path, shared_data):
     assert np.degrees(np.arccos(min(1.0, abs(a @ table)))) < 15
 
 
+def test_single_command_finds_the_mug_not_a_roller_on_the_table(tmp_path, shared_data):
+    """The spine's figure: one command, no pipeline. The best cylinder is first a roller lying
+    on the table; it is recognised as a piece of the table plane (fit.degenerate), the table is
+    taken out and the search finds the mug."""
+    f = shared_data / "pcl_table_mug" / "table_scene_mug_stereo_textured.pcd"
+    r = run_cli("fit", "stdlib:cylinder", f, "--roi=-10,-10,0,10,10,1.5", "--bound", "radius=0.01..0.1",
+                "--bound", "height=0.05..0.2", "-o", tmp_path / "mug", "--no-step", "--seed", "0")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "mug" / "result.json").read_text())
+    c = res["instances"][0]["parts"][0]["primitive"]
+    a = np.asarray(c["axis"]) / np.linalg.norm(c["axis"])
+    table = np.array([-0.0161854, 0.837724, 0.545855])
+    table /= np.linalg.norm(table)
+    assert abs(c["radius"] - 0.040) <= 0.003
+    assert np.degrees(np.arccos(min(1.0, abs(a @ table)))) <= 15
+    planes = res["settings"]["planes_taken_out"]["planes"]
+    assert len(planes) >= 1 and planes[0]["points_removed"] > 110000
+    assert np.degrees(np.arccos(min(1.0, abs(np.asarray(planes[0]["normal"]) @ table)))) < 2
+
+
 def test_exclude_bad_result_is_a_clear_error(tmp_path, good_ply):
     good_ply = good_ply[0]
     bad = tmp_path / "r.json"

@@ -11,6 +11,7 @@ from genfit.cloud import Cloud, estimate_noise
 from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import background_density, box_volume, make_objective, sigma_for_noise
+from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.moves import IntegerMoves
 from genfit.fit.polish import polish
 from genfit.fit.search import anneal_search, distinct
@@ -19,6 +20,7 @@ from genfit.problem import FitProblem
 from genfit.result import FitResult, Instance
 
 INLIER_SIGMAS = 2.5  # a point within 2.5 sigma (about 3 noise levels) of the surface is an inlier
+MAX_PLANES_OUT = 3   # degenerate candidates (fit.degenerate) replaced by a new search, per instance
 
 
 @dataclass
@@ -210,25 +212,45 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
             eps_src = "fallback (0.1% of the scan diagonal): the cloud has no measurable thickness"
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
     remaining = points
-    instances, runs, stop = [], [], None
+    instances, runs, stop, planes_out = [], [], None, []
     for idx in range(n_max):
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
         _say(cfg, f"instance {idx}: {len(remaining)} points")
         run = fit_one(problem, remaining, eps, cfg, rng)
-        inst, inl = _instance(problem, run["theta"], remaining, eps, run["sigma"], idx)
-        chance = chance_inliers(problem, run["theta"], remaining, INLIER_SIGMAS * run["sigma"])
-        by_chance = cfg.instances == "auto" and inst.inliers < 2 * chance + 5 * math.sqrt(chance)
-        if inst.inliers < cfg.min_inliers or by_chance:
+        for attempt in range(MAX_PLANES_OUT + 1):
+            thr = INLIER_SIGMAS * run["sigma"]
+            near = np.asarray(problem.distance(run["theta"], remaining)) < thr
+            chance = chance_inliers(problem, run["theta"], remaining, thr)
+            by_chance = cfg.instances == "auto" and near.sum() < 2 * chance + 5 * math.sqrt(chance)
+            rejected = near.sum() < cfg.min_inliers or by_chance
+            # a curved candidate lying on a big plane (a roller on a table): see fit.degenerate
+            piece = None if rejected or attempt == MAX_PLANES_OUT or not has_curved_parts(problem.parts(run["theta"])) \
+                else plane_piece(remaining, near, thr)
+            if piece is None:
+                break
+            planes_out.append({"instance": idx, **piece.to_dict(cloud.offset)})
+            _say(cfg, f"instance {idx}: took out a plane of {int(piece.band.sum())} points (the candidate lay on it)")
+            remaining = remaining[~piece.band]
+            if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
+                if idx == 0:
+                    raise FitFailure(f"no instance of {problem.model} found: every candidate lay on a plane of the "
+                                     "scan, and once the planes are taken out too few points are left",
+                                     file=cloud.path, hint="the scan may hold only planar structure; check --roi")
+                break
+            run = fit_one(problem, remaining, eps, cfg, rng)
+        if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
+            break
+        if rejected:
             if idx == 0:
                 why = (f"hardly more than the {chance:.0f} that points spread evenly over the scan's box would put "
                        "within the same distance" if by_chance else "")
                 raise FitFailure(f"no instance of {problem.model} found: the best candidate explains only "
-                                 f"{inst.inliers} points within {INLIER_SIGMAS * run['sigma'] * 1000:.1f} mm"
-                                 + (f", {why}" if why else ""),
+                                 f"{int(near.sum())} points within {thr * 1000:.1f} mm" + (f", {why}" if why else ""),
                                  file=cloud.path, hint="check --noise, the units of the cloud, or narrow --bound")
-            stop = {"instance": idx, "inliers": inst.inliers, "chance": chance}
+            stop = {"instance": idx, "inliers": int(near.sum()), "chance": chance}
             break
+        inst, inl = _instance(problem, run["theta"], remaining, eps, run["sigma"], idx)
         instances.append(inst)
         runs.append(run)
         remaining = remaining[~inl]
@@ -248,4 +270,6 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     return FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
                      settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample,
                                **({"auto_stop": {**stop, "rule": "inliers < 2 chance + 5 sqrt(chance)"}}
-                                  if stop and cfg.instances == "auto" else {})})
+                                  if stop and cfg.instances == "auto" else {}),
+                               **({"planes_taken_out": {"rule": PLANE_RULE, "planes": planes_out}}
+                                  if planes_out else {})})

@@ -1,0 +1,87 @@
+"""Degenerate instances: a curved model that found only a piece of a larger plane.
+
+Paper 1's objective rewards any surface that passes through many points. In a scene dominated
+by one plane (a table, a floor, a wall) a cylinder or sphere lying tangent to that plane collects
+a band of its points, and on real scans that band can outweigh the small object the user is
+after: on PCL's table scene the best cylinder of radius <= 10 cm is a roller lying on the
+(slightly warped) table, not the mug standing on it, at every noise level from 0.2 to 5 mm.
+
+RANSAC implementations guard against such degenerate samples (QDEGSAC; PCL's tutorial takes the
+table out before it looks for the cylinder). The test here: fit a plane robustly to the
+instance's inliers and extend it over the whole cloud with its own scatter as tolerance. When
+most of the inliers (`SHARE`) lie within that tolerance of a plane that holds many more points
+than the instance (`LARGER`) and clearly more than chance would put in such a slab, the instance is a piece of that plane. The fitter then takes the
+plane's points out and searches again (`fit.run.fit`), and result.json lists what it removed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from genfit.fit.objective import box_volume
+
+SHARE = 0.8     # this share of an instance's inliers on one plane: the instance is that plane
+LARGER = 3.0    # ... when the plane, extended over the cloud, holds this many times the inliers
+CURVED = {"cylinder", "cone", "sphere", "torus"}
+PLANE_RULE = (f"a candidate with curved parts and >= {SHARE:.0%} of its inliers within the scatter (3 robust sigmas) of "
+              f"one plane holding >= {LARGER:g}x as many points is a piece of that plane: the plane's points are "
+              "taken out and the search repeated")
+
+
+@dataclass
+class PlanePiece:
+    point: np.ndarray
+    normal: np.ndarray
+    tolerance: float      # m: the band taken out, 3 robust sigmas of the plane's own scatter
+    band: np.ndarray      # bool over the points: within `tolerance` of the plane
+    share: float          # the instance's inliers within the band
+
+    def to_dict(self, offset) -> dict:
+        return {"point": [float(v) for v in self.point + np.asarray(offset, float)],
+                "normal": [float(v) for v in self.normal], "tolerance": self.tolerance,
+                "points_removed": int(self.band.sum()), "inlier_share": self.share}
+
+
+def has_curved_parts(parts: list[dict]) -> bool:
+    return any(p["primitive"]["type"] in CURVED for p in parts)
+
+
+def _lsq_plane(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = x.mean(0)
+    _, _, vt = np.linalg.svd(x - c, full_matrices=False)
+    return c, vt[2]
+
+
+def _mad(r: np.ndarray) -> float:
+    return float(1.4826 * np.median(np.abs(r))) if len(r) else 0.0
+
+
+def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, rounds: int = 4) -> PlanePiece | None:
+    """The plane the instance's inliers (bool mask over `points`) lie on, or None when they do not.
+
+    threshold: the instance's inlier distance; it floors the band's tolerance."""
+    x = points[inliers]
+    if len(x) < 10:
+        return None
+    keep = np.ones(len(x), bool)
+    for _ in range(5):  # trimmed least squares: a strip of table plus a few stray mug points
+        c, n = _lsq_plane(x[keep])
+        r = np.abs((x - c) @ n)
+        keep = r < 3 * max(_mad(r[keep]), 1e-12)
+        if keep.sum() < 3:
+            return None
+    tol = tol0 = max(3 * _mad(r[keep]), threshold)
+    for k in range(rounds):  # extend over the cloud; the tolerance follows the plane's own scatter,
+        h = np.abs((points - c) @ n)  # up to twice the scatter seen on the instance's own inliers
+        if k:
+            c, n = _lsq_plane(points[h < tol])
+            h = np.abs((points - c) @ n)
+        tol = min(max(3 * _mad(h[h < 3 * tol]), threshold), 2 * tol0)
+    band = np.abs((points - c) @ n) < tol
+    share = float(band[inliers].mean())
+    vol = box_volume(points)  # a slab of clutter is no plane: the band must beat what chance puts in it
+    chance = len(points) / vol * 2 * tol * vol ** (2 / 3)
+    if share < SHARE or band.sum() < max(LARGER * inliers.sum(), 2 * chance + 5 * np.sqrt(chance)):
+        return None
+    return PlanePiece(c, n, tol, band, share)
