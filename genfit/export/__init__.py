@@ -1,1 +1,1 @@
-"""Exporters: read a FitResult, write a format. They never run the fitter."""
+"""Export a fit result: STEP, glTF, IFC, JSON-LD, deviation, HTML report (see export_result)."""
