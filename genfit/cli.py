@@ -188,6 +188,9 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
         seed: int = typer.Option(0, "--seed"),
         as_json: bool = typer.Option(False, "--json", help="print result.json to stdout"),
         no_step: bool = typer.Option(False, "--no-step", help="skip model.step"),
+        formats: str = typer.Option("step", "--formats",
+                                    help="what to write besides result.json: step,gltf,ifc,jsonld,deviation,html "
+                                         "or all (see genfit export)"),
         exclude: List[str] = typer.Option([], "--exclude",
                                           help="a result.json whose fitted parts' inliers are taken out first")):
     """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step. With several models,
@@ -196,25 +199,38 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
         from genfit.commands import fit_command
         if len(args) < 2:
             raise UsageError("expected MODEL... CLOUD: at least one model, then the cloud", field="fit")
+        from genfit.export.run import parse_formats
+        fmts = [f for f in parse_formats(formats) if not (no_step and f == "step")]
         fit_command(args[:-1], args[-1], outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
-                    no_step, _settings, _roi, _parse_values, exclude)
+                    fmts, _settings, _roi, _parse_values, exclude)
     _run(body)
 
 
 @app.command()
 def export(result: str = typer.Argument(..., help="a result.json"),
-           to: str = typer.Option("step", "--to", help="formats, comma-separated (step)"),
-           outdir: Optional[Path] = typer.Option(None, "-o", help="output folder (default: beside result)")):
-    """Export a fit result to CAD formats without fitting again."""
+           to: str = typer.Option("step", "--to", help="formats, comma-separated: step,gltf,ifc,jsonld,deviation,html "
+                                                      "or all"),
+           outdir: Optional[Path] = typer.Option(None, "-o", help="output folder (default: beside result)"),
+           cloud: Optional[str] = typer.Option(None, "--cloud", help="the scan, when it is no longer where result.json "
+                                                                    "says (deviation, html)"),
+           base_iri: Optional[str] = typer.Option(None, "--base-iri", help="IRI prefix of the JSON-LD resources"),
+           ns: List[str] = typer.Option([], "--ns", help="PREFIX=IRI: a JSON-LD namespace (crm, crmdig, prov, genfit)")):
+    """Export a fit result without fitting again: STEP (AP242, attributes as properties), glTF
+    (.glb, attributes in node extras), IFC4, JSON-LD provenance (CIDOC-CRM, CRMdig, PROV-O), the
+    scan's deviation from the model (PLY + JSON) and a self-contained HTML report."""
     def body():
-        from genfit.export.step import write_step
+        from genfit.export.run import export_result, parse_formats
         from genfit.result import load_result
+        fmts = parse_formats(to)
+        namespaces = {}
+        for item in ns:
+            k, sep, v = item.partition("=")
+            if not sep or not k.strip() or not v.strip():
+                raise UsageError("expected PREFIX=IRI", field=f"--ns {item}")
+            namespaces[k.strip()] = v.strip()
         res = load_result(result)
         out = outdir or Path(result).parent
-        for fmt in [f.strip() for f in to.split(",") if f.strip()]:
-            if fmt != "step":
-                raise UsageError(f"unknown format '{fmt}'", field="--to", hint="available: step")
-            p = write_step(res, out / "model.step", res.settings.get("plane_size", 2.0))
+        for p in export_result(res, fmts, out, cloud=cloud, base_iri=base_iri, namespaces=namespaces):
             typer.echo(f"wrote {p}")
     _run(body)
 

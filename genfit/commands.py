@@ -25,7 +25,7 @@ RANKING_RULE = ("score = F + (k/2) ln N: BIC with the robust objective F (all N 
 
 
 def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
-                as_json, no_step, settings_fn, roi_fn, values_fn, exclude=()) -> None:
+                as_json, formats, settings_fn, roi_fn, values_fn, exclude=()) -> None:
     """Fit one model, or several (model selection: each fitted, ranked by RANKING_RULE, the winner's
     result written with `ranking`)."""
     import math
@@ -62,6 +62,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
     cloud = read_cloud(cloud_path, region)
+    scan_points = cloud.points  # the whole region, for the deviation and the report
     from genfit.exclude import explained
     excluded = []
     for ex in exclude:
@@ -103,14 +104,15 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise UsageError("exists and is not a folder", field=f"-o {outdir}")
-    if not no_step:
-        from genfit.export.step import write_step
-        write_step(result, outdir / "model.step", problem.meta["plane_size"])
+    written = []
+    if formats:
+        from genfit.export.run import export_result
+        written = export_result(result, formats, outdir, points=scan_points)
     save_result(result, outdir / "result.json")  # last: its presence means the run completed
     if as_json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
     else:
-        _summary(result, outdir)
+        _summary(result, outdir, [p.name for p in written])
 
 
 def _split_settings(programs, sets, bounds):
@@ -152,7 +154,7 @@ def _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_sourc
     return result, problem
 
 
-def _summary(result, outdir: Path) -> None:
+def _summary(result, outdir: Path, written=()) -> None:
     from rich.console import Console
     from rich.table import Table
     con = Console()
@@ -181,4 +183,4 @@ def _summary(result, outdir: Path) -> None:
             t.add_row(str(i + 1), r["model"], f"{r['score']:.1f}", f"{r['objective']:.1f}", str(r["parameters"]),
                       str(r["inliers"]))
         con.print(t)
-    con.print(f"wrote {outdir / 'result.json'}" + ("" if not (outdir / "model.step").exists() else f", {outdir / 'model.step'}"))
+    con.print(f"wrote {outdir / 'result.json'}" + "".join(f", {outdir / n}" for n in written))

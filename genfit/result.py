@@ -51,6 +51,19 @@ class FitResult:
                          d.get("genfit", "?"), d.get("ranking"))
 
 
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+def publish(tmp: str, path: Path) -> None:
+    """Give a finished temporary file the permissions a plain open() would (mkstemp makes it
+    private, 0600) and move it into place in one step."""
+    os.chmod(tmp, 0o666 & ~_umask())
+    os.replace(tmp, path)
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write via a temporary file in the same folder and rename: never a half-written file."""
     path = Path(path)
@@ -59,7 +72,7 @@ def write_atomic(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-        os.replace(tmp, path)
+        publish(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)

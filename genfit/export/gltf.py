@@ -8,7 +8,7 @@ import tempfile
 from pathlib import Path
 
 from genfit.export.xde import build_document
-from genfit.result import FitResult
+from genfit.result import FitResult, publish
 
 
 def _deflection(result: FitResult) -> float:
@@ -51,7 +51,7 @@ def write_gltf(result: FitResult, path: Path, plane_size: float = 2.0) -> Path:
         info.Add(TCollection_AsciiString("generator"), TCollection_AsciiString(f"genfit {result.genfit}"))
         if not writer.Perform(xde.doc, info, Message_ProgressRange()):
             raise OSError(f"glTF writer failed for {path}")
-        os.replace(tmp, path)
+        publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

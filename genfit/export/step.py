@@ -7,7 +7,7 @@ import tempfile
 from pathlib import Path
 
 from genfit.export.xde import build_document
-from genfit.result import FitResult
+from genfit.result import FitResult, publish
 
 
 def write_step(result: FitResult, path: Path, plane_size: float = 2.0) -> Path:
@@ -33,7 +33,7 @@ def write_step(result: FitResult, path: Path, plane_size: float = 2.0) -> Path:
             raise OSError(f"STEP transfer failed for {path}")
         if writer.Write(tmp) != IFSelect_ReturnStatus.IFSelect_RetDone:
             raise OSError(f"STEP writer failed for {path}")
-        os.replace(tmp, path)
+        publish(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
