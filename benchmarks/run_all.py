@@ -6,6 +6,6 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-for name in ("objective_speed", "fit_row", "temple", "uncertainty", "export"):
+for name in ("objective_speed", "fit_row", "temple", "uncertainty", "export", "papercraft"):
     print(f"== {name} ==")
     runpy.run_path(str(HERE / f"{name}.py"), run_name="__main__")

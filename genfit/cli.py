@@ -1,10 +1,9 @@
-"""The `genfit` command line: one public call per subcommand (models, check, sample, fit, export)."""
+"""The `genfit` command line: one public call per subcommand (models, check, sample, fit, export,
+denoise, mesh, regularize, compare)."""
 from __future__ import annotations
 
-import json
 import os
 import sys
-import time
 from pathlib import Path
 from typing import List, Optional
 
@@ -232,6 +231,55 @@ def export(result: str = typer.Argument(..., help="a result.json"),
         out = outdir or Path(result).parent
         for p in export_result(res, fmts, out, cloud=cloud, base_iri=base_iri, namespaces=namespaces):
             typer.echo(f"wrote {p}")
+    _run(body)
+
+
+@app.command()
+def denoise(cloud: str = typer.Argument(..., help="a point cloud (any format genfit reads)"),
+            output: Path = typer.Option(..., "-o", help="output cloud (.ply or .xyz)"),
+            iterations: int = typer.Option(4, "--iterations", help="passes of the weighted median filter"),
+            voxel: str = typer.Option("auto", "--voxel", help="averaging grid (m), 0 none, auto: 2 noise levels"),
+            std_ratio: float = typer.Option(2.0, "--std-ratio", help="statistical outlier removal threshold"),
+            report: Optional[Path] = typer.Option(None, "--report", help="write the figures as JSON")):
+    """Paper 3's adaptive weighted median filter plus statistical outlier removal."""
+    def body():
+        from genfit.mesh.commands import denoise_command
+        denoise_command(cloud, output, iterations, voxel, std_ratio, report)
+    _run(body)
+
+
+@app.command()
+def mesh(cloud: str = typer.Argument(..., help="a (denoised) point cloud"),
+         output: Path = typer.Option(..., "-o", help="output mesh (.ply, .obj, .stl)"),
+         report: Optional[Path] = typer.Option(None, "--report", help="write the figures as JSON")):
+    """Triangulate a cloud: local Delaunay triangulations on tangent planes, merged by consensus."""
+    def body():
+        from genfit.mesh.commands import mesh_command
+        mesh_command(cloud, output, report)
+    _run(body)
+
+
+@app.command()
+def regularize(mesh_file: str = typer.Argument(..., metavar="MESH", help="a triangle mesh (.ply, .obj, .stl)"),
+               output: Path = typer.Option(..., "-o", help="output mesh"),
+               model: Optional[str] = typer.Option(None, "--model", help="a result.json: project onto its parts"),
+               report: Optional[Path] = typer.Option(None, "--report", help="planes, lines and thresholds as JSON")):
+    """Paper 3: planes from the facets, vertices onto them, edge vertices onto 3-D lines."""
+    def body():
+        from genfit.mesh.commands import regularize_command
+        regularize_command(mesh_file, output, model, report)
+    _run(body)
+
+
+@app.command()
+def compare(mesh_file: str = typer.Argument(..., metavar="MESH", help="the mesh to judge"),
+            reference: str = typer.Option(..., "--reference", help="the true geometry as a mesh"),
+            outdir: Path = typer.Option(Path("compare"), "-o", help="output folder"),
+            samples: int = typer.Option(200_000, "--samples", help="points sampled on MESH")):
+    """Paper 3's evaluation: accuracy and flatness on planes and on edges; per-vertex deviation."""
+    def body():
+        from genfit.mesh.commands import compare_command
+        compare_command(mesh_file, reference, outdir, samples)
     _run(body)
 
 

@@ -168,11 +168,12 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
         raise InputError("permission denied", file=path)
     if p.stat().st_size == 0:
         raise InputError("file is empty", file=path)
-    kind = FORMATS.get(p.suffix.lower())
+    from genfit.photogrammetry import is_bundler, is_colmap, read_sfm
+    kind = "sfm" if is_colmap(p) or is_bundler(p) else FORMATS.get(p.suffix.lower())
     if kind is None:
         raise InputError(f"unknown cloud format '{p.suffix}'", file=path,
-                         hint="supported: " + ", ".join(sorted(FORMATS)))
-    pts = _READERS[kind](p)
+                         hint="supported: " + ", ".join(sorted(FORMATS)) + ", COLMAP points3D.txt/.bin, Bundler .out")
+    pts = read_sfm(p) if kind == "sfm" else _READERS[kind](p)
     n_read = len(pts)
     finite = np.isfinite(pts).all(axis=1)
     pts = pts[finite]

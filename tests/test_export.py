@@ -240,7 +240,7 @@ def test_stairway_and_temple_map_to_ifc_entities(tmp_path):
     sets = dict(center="0,0", heading="0deg", length=25, width=15, long=11, short=5, radius=0.4, base=1.5,
                 height=8, margin="2.5,1.5", plinth=1.5)
     r = run_cli("fit", "stdlib:temple", tmp_path / "t.ply", *[a for k, v in sets.items() for a in ("--set", f"{k}={v}")],
-                "-o", tmp_path / "t", "--formats", "step,gltf,ifc,jsonld")
+                "-o", tmp_path / "t", "--formats", "all")
     assert r.returncode == 0, r.stderr
     res = json.loads((tmp_path / "t" / "result.json").read_text())
     labels = {p["label"] for p in res["instances"][0]["parts"]}
@@ -262,3 +262,10 @@ def test_stairway_and_temple_map_to_ifc_entities(tmp_path):
     n = g.query("""PREFIX crm: <http://www.cidoc-crm.org/cidoc-crm/> PREFIX rdfs: <http://www.w3.org/2000/01/rdf-schema#>
         SELECT (COUNT(?c) AS ?n) WHERE { ?c a crm:E22_Human-Made_Object ; crm:P2_has_type/rdfs:label "Column" }""")
     assert int(list(n)[0][0]) == 28
+    from plyfile import PlyData
+    dev = PlyData.read(str(tmp_path / "t" / "deviation.ply"))["vertex"]
+    assert len(dev) == 200 and set(np.unique(dev["part"])) <= set(range(29))
+    summary = json.loads((tmp_path / "t" / "deviation.json").read_text())
+    assert {p["label"] for p in summary["parts"]} == labels
+    page = (tmp_path / "t" / "report.html").read_text()
+    assert all(lab in page for lab in ("Temple_0/north/column[10]", "Temple_0/platform"))

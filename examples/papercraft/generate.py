@@ -3,8 +3,10 @@
     python examples/papercraft/generate.py -n 1000000 -o lantern.ply [--truth lantern_truth.ply]
 
 The object: a lantern-like house (0.40 x 0.30 m walls 0.25 m high under a pitched roof rising
-to 0.37 m; 7 faces) with a triangular prism lying beside it (5 faces): 12 planar faces and 24
-straight edges (15 + 9), about 0.6 m across. Points are drawn over the faces with uneven density
+to 0.37 m; 7 faces), a triangular prism lying beside it (5 faces) and an obelisk (a 0.10 m square
+shaft 0.20 m high under a 0.08 m pyramid; 9 faces): 21 planar faces, 40 straight edges, about
+0.6 m across. Standing on a table, the bottoms are never seen: `visible_mesh` (18 faces, 28 sharp
+edges) is what a comparison can judge. Points are drawn over the faces with uneven density
 (a smooth random factor of 0.25 .. 1.75 per face and across it, as texture varies in SfM), holes
 (discs with no points), Gaussian noise of 1% of the size (6 mm) along the normals and 10% uniform
 outliers in the box grown by 10%. The bottom faces are not seen (the object stands on a table).
@@ -48,9 +50,28 @@ def lantern_mesh():
           [0, 3, 5], [0, 5, 2],                      # slope (-y side)
           [1, 2, 5], [1, 5, 4]]                      # slope (+y side)
     prism = trimesh.Trimesh(pv, pf, process=True)
-    for m in (house, prism):
+    # an obelisk behind the prism: square shaft and pyramid
+    ox, oy, s_, hs, hp = 0.48, -0.22, 0.10, 0.20, 0.08
+    ov = np.array([[ox, oy, 0], [ox + s_, oy, 0], [ox + s_, oy + s_, 0], [ox, oy + s_, 0],
+                   [ox, oy, hs], [ox + s_, oy, hs], [ox + s_, oy + s_, hs], [ox, oy + s_, hs],
+                   [ox + s_ / 2, oy + s_ / 2, hs + hp]], float)
+    of = [[0, 2, 1], [0, 3, 2],
+          [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7],
+          [4, 5, 8], [5, 6, 8], [6, 7, 8], [7, 4, 8]]
+    obelisk = trimesh.Trimesh(ov, of, process=True)
+    for m in (house, prism, obelisk):
         m.fix_normals()
-    return trimesh.util.concatenate([house, prism])
+    return trimesh.util.concatenate([house, prism, obelisk])
+
+
+def visible_mesh():
+    """The true surface a scan can see: lantern_mesh without the faces standing on the table."""
+    m = lantern_mesh()
+    keep = m.face_normals[:, 2] > -0.9
+    out = m.copy()
+    out.update_faces(keep)
+    out.remove_unreferenced_vertices()
+    return out
 
 
 def scan(n: int = 1_000_000, noise: float = NOISE, outliers: float = 0.10, holes: int = 12, seed: int = 0):
@@ -102,7 +123,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-n", type=int, default=1_000_000)
     ap.add_argument("-o", "--output", type=Path, default=HERE / "lantern.ply")
-    ap.add_argument("--truth", type=Path, default=None, help="also write the true mesh (PLY/OBJ/STL)")
+    ap.add_argument("--truth", type=Path, default=None, help="also write the true visible surface (PLY/OBJ/STL)")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     from genfit.writers import write_cloud
@@ -110,7 +131,7 @@ def main(argv=None) -> None:
     write_cloud(a.output, pts)
     print(f"wrote {len(pts)} points to {a.output}")
     if a.truth:
-        mesh.export(a.truth)
+        visible_mesh().export(a.truth)
         print(f"wrote the true mesh to {a.truth}")
 
 

@@ -65,15 +65,19 @@ def noise_level(points: np.ndarray, rng=None, sample: int = 2000, ks=(16, 32, 64
     c = points[rng.choice(len(points), min(sample, len(points)), replace=False)]
     ks = [k for k in ks if k < len(points)] or [len(points) - 1]
     d, idx = tree.query(c, max(ks), workers=-1)
-    t = 0.0
+    th, wd = [], []
     for k in ks:
         nb = points[idx[:, :k]]
         x = nb - nb.mean(1, keepdims=True)
         ev = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", x, x) / k)
-        t = float(np.median(np.sqrt(np.maximum(ev[:, 0], 0))))
-        if np.median(d[:, k - 1]) >= 4 * t:
-            return t
-    return t
+        th.append(float(np.median(np.sqrt(np.maximum(ev[:, 0], 0)))))
+        wd.append(float(np.median(d[:, k - 1])))
+    for i in range(len(ks)):
+        # wide enough, and no longer growing with the scale (structured noise, such as an RGB-D
+        # camera's depth steps, looks thin at small scales)
+        if wd[i] >= 4 * th[i] and (i + 1 == len(ks) or th[i + 1] < 1.25 * th[i]):
+            return th[i]
+    return th[-1]
 
 
 SPARSE = 0.1  # a voxel holding under 1/10 of what a typical point's voxel holds is clutter
@@ -91,7 +95,7 @@ def voxel_average(points: np.ndarray, size: float) -> tuple[np.ndarray, int]:
         out[:, i] = np.bincount(inv, points[:, i], len(cnt)) / cnt
     order = np.sort(cnt)
     typical = order[np.searchsorted(np.cumsum(order), order.sum() / 2)]  # the count a typical point sees
-    keep = cnt >= max(3, SPARSE * typical)
+    keep = cnt >= (max(3, SPARSE * typical) if typical >= 30 else SPARSE * typical)  # sparse clouds keep singles
     return out[keep], int(cnt[~keep].sum())
 
 

@@ -1,0 +1,169 @@
+"""Planes from a triangle mesh's facets (paper 3, section 6): filtered facet normals, adaptive
+coplanarity thresholds, RANSAC-drawn reference facets grown into planes. Used by regularize."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from genfit.diagnostics import InputError
+
+MIN_SHARE = 0.005   # a plane must hold at least 0.5% of the mesh's area ...
+MIN_FACETS = 12     # ... and this many facets
+SEEDS = 40          # reference facets tried per plane (RANSAC draws)
+GROW_ROUNDS = 8     # refit-and-collect rounds of a plane
+
+
+@dataclass
+class Plane:
+    normal: np.ndarray
+    offset: float          # normal . x = offset
+    facets: np.ndarray     # facet indices
+    area: float
+
+    def to_dict(self) -> dict:
+        return {"normal": [float(v) for v in self.normal], "offset": float(self.offset),
+                "facets": int(len(self.facets)), "area_m2": float(self.area)}
+
+
+def _mad_threshold(x: np.ndarray) -> float:
+    med = float(np.median(x))
+    return med + 3 * 1.4826 * float(np.median(np.abs(x - med)))
+
+
+def _fit_plane(pts: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    w = np.ones(len(pts)) if w is None else w
+    c = (pts * w[:, None]).sum(0) / w.sum()
+    x = (pts - c) * np.sqrt(w)[:, None]
+    _, _, vt = np.linalg.svd(x, full_matrices=False)
+    n = vt[2]
+    return n, float(n @ c)
+
+
+def smooth_normals(normals, areas, adjacency, rounds: int = 4, width_deg: float = 30.0) -> np.ndarray:
+    """Bilateral filtering of facet normals (Zheng et al. 2011): each normal becomes the
+    area-weighted mean of its own and its neighbours', a neighbour weighing less the more its
+    normal differs (Gaussian in the angle, `width_deg`), so the noise of small facets averages
+    out inside a face while the normals on either side of an edge stay apart. Signs are aligned
+    first: the winding of a scanned mesh need not be consistent."""
+    n = normals.copy()
+    a, b = adjacency[:, 0], adjacency[:, 1]
+    for _ in range(rounds):
+        dot = np.einsum("ij,ij->i", n[a], n[b])
+        sgn = np.where(dot < 0, -1.0, 1.0)
+        w = np.exp(-np.arccos(np.clip(np.abs(dot), 0, 1)) ** 2 / (2 * np.radians(width_deg) ** 2))
+        acc = n * areas[:, None]
+        np.add.at(acc, a, (w * sgn * areas[b])[:, None] * n[b])
+        np.add.at(acc, b, (w * sgn * areas[a])[:, None] * n[a])
+        n = acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-30)
+    return n
+
+
+def _trimmed_plane(pts: np.ndarray, rounds: int = 3) -> tuple[np.ndarray, float]:
+    """Least squares without the vertices farther than 2.5 robust sigmas: the rounded band
+    along a face's edges leans towards the neighbouring face and would tilt the plane."""
+    n, off = _fit_plane(pts)
+    for _ in range(rounds):
+        r = pts @ n - off
+        keep = np.abs(r) <= 2.5 * 1.4826 * np.median(np.abs(r)) + 1e-12
+        if keep.sum() < 3:
+            break
+        n, off = _fit_plane(pts[keep])
+    return n, off
+
+
+def facet_thresholds(normals, vertices, adjacency) -> tuple[float, float]:
+    """delta1 (rad): median + 3 MAD of the angles between adjacent (filtered) facet normals, most
+    of which lie inside one face. delta2 (m): 3x the vertices' roughness, the thickness of their
+    neighbourhoods (denoise.noise_level). Offsets between adjacent facets would understate it:
+    two neighbours share two vertices, and so their noise."""
+    from genfit.mesh.denoise import noise_level
+    a, b = adjacency[:, 0], adjacency[:, 1]
+    cosang = np.abs(np.einsum("ij,ij->i", normals[a], normals[b]))  # winding may be inconsistent
+    ang = np.arccos(np.clip(cosang, 0, 1))
+    return _mad_threshold(ang), 3 * noise_level(vertices)
+
+
+def _component(seed: int, cand: np.ndarray, adjacency: np.ndarray, n_f: int) -> np.ndarray:
+    """The candidate facets reachable from seed through adjacent candidate facets."""
+    a, b = adjacency[:, 0], adjacency[:, 1]
+    keep = cand[a] & cand[b]
+    g = coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(n_f, n_f))
+    _, lab = connected_components(g, directed=False)
+    return np.nonzero(cand & (lab == lab[seed]))[0]
+
+
+def find_planes(vertices, faces, rng=None) -> tuple[list[Plane], dict]:
+    import trimesh
+    rng = rng or np.random.default_rng(0)
+    m = trimesh.Trimesh(vertices, faces, process=False)
+    cents, areas = m.triangles_center, m.area_faces
+    adj = m.face_adjacency
+    if len(adj) == 0:
+        raise InputError("the mesh has no two facets sharing an edge: nothing to regularise")
+    normals = smooth_normals(m.face_normals, areas, adj)
+    d1, d2 = facet_thresholds(normals, vertices, adj)
+    free = np.ones(len(faces), bool)
+    total = areas.sum()
+    planes: list[Plane] = []
+
+    def collect(n, off, seed):
+        cand = free & (np.abs(normals @ n) > np.cos(d1)) & (np.abs(cents @ n - off) < d2)
+        if not cand[seed]:
+            cand[seed] = True
+        return _component(seed, cand, adj, len(faces))
+
+    while free.sum() >= MIN_FACETS:
+        idx = np.nonzero(free)[0]
+        seeds = rng.choice(idx, min(SEEDS, len(idx)), replace=False, p=areas[idx] / areas[idx].sum())
+        support = {}
+        for s in seeds:  # each reference facet's coplanar support, by its own plane
+            support[int(s)] = areas[collect(normals[s], float(normals[s] @ cents[s]), s)].sum()
+        top = sorted(support, key=lambda f: -support[f])[:3]
+        # paper 3: the plane through the 9 vertices of the 3 best supported reference facets ...
+        n, off = _fit_plane(vertices[faces[np.asarray(top)]].reshape(-1, 3))
+        seed = top[0]
+        comp = collect(n, off, seed)
+        for _ in range(GROW_ROUNDS):  # ... grown: least squares on all the vertices its facets hold
+            n, off = _fit_plane(vertices[faces[comp]].reshape(-1, 3), np.repeat(areas[comp], 3))
+            new = collect(n, off, seed)
+            if len(new) == len(comp) and np.array_equal(new, comp):
+                break
+            comp = new
+        if areas[comp].sum() < MIN_SHARE * total or len(comp) < MIN_FACETS:
+            if max(support.values()) < MIN_SHARE * total * 0.2:
+                break  # not even the best reference gathers a fifth of a plane's minimum: done
+            free[top] = False
+            continue
+        n, off = _trimmed_plane(vertices[np.unique(faces[comp])])
+        planes.append(Plane(n, off, comp, float(areas[comp].sum())))
+        free[comp] = False
+    planes = _merge(planes, vertices, faces, areas, d1, d2)
+    return planes, {"delta1_deg": float(np.degrees(d1)), "delta2_m": float(d2)}
+
+
+def _merge(planes, vertices, faces, areas, d1, d2):
+    """One face split in two (a hole cut its facets apart): planes within delta1 and delta2 of
+    each other are merged and refitted."""
+    merged = True
+    while merged and len(planes) > 1:
+        merged = False
+        for i in range(len(planes)):
+            for j in range(i + 1, len(planes)):
+                p, q = planes[i], planes[j]
+                c = float(p.normal @ q.normal)
+                sgn = 1.0 if c >= 0 else -1.0
+                if abs(c) > np.cos(d1) and abs(p.offset - sgn * q.offset) < d2:
+                    f = np.concatenate([p.facets, q.facets])
+                    n, off = _trimmed_plane(vertices[np.unique(faces[f])])
+                    planes[i] = Plane(n, off, f, p.area + q.area)
+                    del planes[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return planes
+
+
