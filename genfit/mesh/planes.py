@@ -10,10 +10,11 @@ from scipy.sparse.csgraph import connected_components
 
 from genfit.diagnostics import InputError
 
-MIN_SHARE = 0.005   # a plane must hold at least 0.5% of the mesh's area ...
+MIN_SHARE = 0.003   # a plane must hold at least 0.3% of the mesh's area ...
 MIN_FACETS = 12     # ... and this many facets
 SEEDS = 40          # reference facets tried per plane (RANSAC draws)
 GROW_ROUNDS = 8     # refit-and-collect rounds of a plane
+MAX_FAILURES = 50   # draws that grow into less than a plane, before the search gives up
 
 
 @dataclass
@@ -87,12 +88,16 @@ def facet_thresholds(normals, vertices, adjacency) -> tuple[float, float]:
 
 
 def _component(seed: int, cand: np.ndarray, adjacency: np.ndarray, n_f: int) -> np.ndarray:
-    """The candidate facets reachable from seed through adjacent candidate facets."""
-    a, b = adjacency[:, 0], adjacency[:, 1]
-    keep = cand[a] & cand[b]
-    g = coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(n_f, n_f))
+    """The candidate facets reachable from seed through adjacent candidate facets (the graph is
+    built on the candidates only: most draws collect a small patch)."""
+    nodes = np.nonzero(cand)[0]
+    local = np.full(n_f, -1)
+    local[nodes] = np.arange(len(nodes))
+    a, b = local[adjacency[:, 0]], local[adjacency[:, 1]]
+    keep = (a >= 0) & (b >= 0)
+    g = coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(len(nodes), len(nodes)))
     _, lab = connected_components(g, directed=False)
-    return np.nonzero(cand & (lab == lab[seed]))[0]
+    return nodes[lab == lab[local[seed]]]
 
 
 def find_planes(vertices, faces, rng=None) -> tuple[list[Plane], dict]:
@@ -115,6 +120,7 @@ def find_planes(vertices, faces, rng=None) -> tuple[list[Plane], dict]:
             cand[seed] = True
         return _component(seed, cand, adj, len(faces))
 
+    failures = 0
     while free.sum() >= MIN_FACETS:
         idx = np.nonzero(free)[0]
         seeds = rng.choice(idx, min(SEEDS, len(idx)), replace=False, p=areas[idx] / areas[idx].sum())
@@ -136,6 +142,10 @@ def find_planes(vertices, faces, rng=None) -> tuple[list[Plane], dict]:
             if max(support.values()) < MIN_SHARE * total * 0.2:
                 break  # not even the best reference gathers a fifth of a plane's minimum: done
             free[top] = False
+            free[comp] = False  # they gathered too little to be a plane: draw elsewhere
+            failures += 1
+            if failures >= MAX_FAILURES:
+                break
             continue
         n, off = _trimmed_plane(vertices[np.unique(faces[comp])])
         planes.append(Plane(n, off, comp, float(areas[comp].sum())))

@@ -145,16 +145,21 @@ def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
                 vp[v].add(int(k))
     out = vertices.copy()
     # (a) project onto the plane
-    single = np.array([len(s) == 1 for s in vp])
+    M = np.zeros((nv, len(planes)), bool)  # vertex x plane membership
+    for v, sset in enumerate(vp):
+        if sset:
+            M[v, list(sset)] = True
+    single = M.sum(1) == 1
     for k, p in enumerate(planes):
-        sel = np.nonzero(single & np.array([k in s for s in vp]))[0] if single.any() else np.zeros(0, int)
+        sel = np.nonzero(single & M[:, k])[0]
         out[sel] -= np.outer(out[sel] @ p.normal - p.offset, p.normal)
     moved = {"projected": int(single.sum())}
     # (b) lines where two planes meet. beta: 1.5 median edges, the band of facets an edge's
     # rounding spreads over; a line runs where both planes have vertices within 2 beta of it
     med_edge = beta / LINE_BAND
     thr["beta_m"] = beta
-    member = [np.nonzero(np.array([k in s for s in vp]))[0] for k in range(len(planes))]
+    member = [np.nonzero(M[:, k])[0] for k in range(len(planes))]
+    in_none = ~M.any(1)
     lines, dist_best = [], np.full(nv, np.inf)
     band_pair, band_best = np.full(nv, -1), np.full(nv, np.inf)
     target = np.full((nv, 3), np.nan)
@@ -187,7 +192,7 @@ def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
             inband = (dist < 2 * beta) & (t >= lo) & (t <= hi) & (dist < band_best)
             band_pair[inband], band_best[inband] = li, dist[inband]
             ok = (dist < beta) & (t >= lo) & (t <= hi) & (dist < dist_best)
-            ok &= np.array([not s or bool(s & {i, j}) for s in vp])  # never a vertex of a third plane
+            ok &= in_none | M[:, i] | M[:, j]  # never a vertex of a third plane
             li = len(lines)
             lines.append(Line((i, j), x0, dvec))
             target[ok] = x0 + np.outer(t[ok], dvec)
