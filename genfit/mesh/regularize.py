@@ -13,7 +13,7 @@ plane is too rough to collect a whole face at the mesh's own delta2). Its facets
 
 Lines. Two planes at more than delta1 to each other meet in a line; it is a feature where both
 planes have vertices within 2 beta of it (the segment is where their extents overlap). Vertices
-within beta of it (beta = 1.5 median edge lengths: the band of facets an edge's rounding
+within beta of it (beta = 2.5 median edge lengths: the band of facets an edge's rounding
 spreads over), of either plane or of neither, are snapped onto it, but never all three vertices of one triangle onto the same
 line (paper 3's rule against slivers: the farthest stays). Vertices on three planes go to their
 corner. Everything else on a plane is projected onto it.
@@ -27,7 +27,8 @@ import numpy as np
 from genfit.diagnostics import InputError
 from genfit.mesh.planes import Plane, find_planes
 
-LINE_BAND = 1.5     # beta = 1.5 median edge lengths
+LINE_BAND = 2.5     # beta = 2.5 median edge lengths
+REFINE_ROUNDS = 1   # midpoint subdivisions of the facets along the lines
 
 
 @dataclass
@@ -82,7 +83,7 @@ def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, refine: bool =
     for k, p in enumerate(planes):
         face_plane[p.facets] = k
     beta = LINE_BAND * float(np.median(trimesh.Trimesh(vertices, faces, process=False).edges_unique_length))
-    if refine:
+    for _ in range(int(refine) * REFINE_ROUNDS):
         first = _apply(vertices, faces, planes, face_plane, dict(thr), beta)
         band = first.moved.pop("_band")
         split = np.nonzero(band[faces].any(1))[0]
@@ -154,7 +155,7 @@ def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
         sel = np.nonzero(single & M[:, k])[0]
         out[sel] -= np.outer(out[sel] @ p.normal - p.offset, p.normal)
     moved = {"projected": int(single.sum())}
-    # (b) lines where two planes meet. beta: 1.5 median edges, the band of facets an edge's
+    # (b) lines where two planes meet. beta: 2.5 median edges, the band of facets an edge's
     # rounding spreads over; a line runs where both planes have vertices within 2 beta of it
     med_edge = beta / LINE_BAND
     thr["beta_m"] = beta
