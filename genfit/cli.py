@@ -190,6 +190,8 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
         formats: str = typer.Option("step", "--formats",
                                     help="what to write besides result.json: step,gltf,ifc,jsonld,deviation,html "
                                          "or all (see genfit export)"),
+        up: Optional[str] = typer.Option(None, "--up", help="the scan's vertical: auto (gravity from its dominant "
+                                                          "plane) or X,Y,Z; default +z"),
         exclude: List[str] = typer.Option([], "--exclude",
                                           help="a result.json whose fitted parts' inliers are taken out first")):
     """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step. With several models,
@@ -201,7 +203,7 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
         from genfit.export.run import parse_formats
         fmts = [f for f in parse_formats(formats) if not (no_step and f == "step")]
         fit_command(args[:-1], args[-1], outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
-                    fmts, _settings, _roi, _parse_values, exclude)
+                    fmts, _settings, _roi, _parse_values, exclude, up)
     _run(body)
 
 

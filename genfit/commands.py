@@ -25,7 +25,7 @@ RANKING_RULE = ("score = F + (k/2) ln N: BIC with the robust objective F (all N 
 
 
 def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
-                as_json, formats, settings_fn, roi_fn, values_fn, exclude=()) -> None:
+                as_json, formats, settings_fn, roi_fn, values_fn, exclude=(), up=None) -> None:
     """Fit one model, or several (model selection: each fitted, ranked by RANKING_RULE, the winner's
     result written with `ranking`)."""
     import math
@@ -58,6 +58,8 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     if len(models) > 1 and n_inst != 1:
         raise UsageError("comparing models fits one instance of each", field="--instances",
                          hint="leave --instances out, or fit the winner again with --instances")
+    from genfit.frame import parse_up
+    up_v = parse_up(up)
     programs = [load_model(m) for m in models]
     given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
@@ -72,6 +74,9 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
                              file=cloud_path)
         cloud = replace(cloud, points=np.ascontiguousarray(cloud.points[~mask]))
         excluded.append(summary)
+    level = None
+    if up_v is not None:
+        cloud, level = _level(cloud, up_v, seed)
     origin = choose_origin(cloud.points)
     noise_source = None
     if eps is None and len(models) > 1:  # one noise level for all candidates: their scores compare
@@ -85,6 +90,8 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
                                 "roi": list(region) if region else None, "exclude": excluded,
                                 "plane_size": problem.meta["plane_size"]})
+        if level is not None:
+            _unlevel(result, level)
         fits.append((model, result, problem))
     if len(fits) > 1:
         n = len(cloud.points)
@@ -113,6 +120,37 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
     else:
         _summary(result, outdir, [p.name for p in written])
+
+
+def _level(cloud, up, seed):
+    """The cloud rotated so that `up` ('auto': gravity from the scene) is +z (see genfit.frame)."""
+    import numpy as np
+
+    from genfit.cloud import estimate_noise
+    from genfit.frame import gravity, level_points, rotation_to_z
+    pts = cloud.points
+    info = {"given": [float(v) for v in up]} if not isinstance(up, str) else {}
+    if isinstance(up, str):
+        rng = np.random.default_rng(seed)
+        centre = (pts.min(0) + pts.max(0)) / 2
+        up, info = gravity(pts - centre, rng, estimate_noise(pts - centre, rng))
+    R = rotation_to_z(up)
+    about = (pts.min(0) + pts.max(0)) / 2
+    level = {"up": [float(v) for v in up], "rotation": R.tolist(), "about": [float(v) for v in about], **info,
+             "meaning": "the model was fitted in the levelled frame x' = R (x - about) + about, where its "
+                        "parameters are; every part's primitive is in the input frame"}
+    return replace(cloud, points=np.ascontiguousarray(level_points(pts, R, about))), level
+
+
+def _unlevel(result, level) -> None:
+    import numpy as np
+
+    from genfit.frame import unlevel_primitive
+    R, about = np.asarray(level["rotation"]), np.asarray(level["about"])
+    for inst in result.instances:
+        for part in inst.parts:
+            part["primitive"] = unlevel_primitive(part["primitive"], R, about)
+    result.settings["up"] = level
 
 
 def _split_settings(programs, sets, bounds):
