@@ -29,6 +29,7 @@ from genfit.mesh.planes import Plane, find_planes
 
 LINE_BAND = 2.5     # beta = 2.5 median edge lengths
 REFINE_ROUNDS = 1   # midpoint subdivisions of the facets along the lines
+NEAR_PLANE_EDGES = 2  # a vertex of no plane within 2 median edges of one (and delta2 of it) joins it
 
 
 @dataclass
@@ -155,6 +156,21 @@ def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
         sel = np.nonzero(single & M[:, k])[0]
         out[sel] -= np.outer(out[sel] @ p.normal - p.offset, p.normal)
     moved = {"projected": int(single.sum())}
+    # vertices of no plane (facets the growth did not reach: beside holes, small patches) within
+    # delta2 of a plane they stand next to go onto it too
+    loose = np.nonzero(~M.any(1))[0]
+    if len(loose) and NEAR_PLANE_EDGES > 0:
+        from scipy.spatial import cKDTree
+        owner = np.nonzero(single)[0]
+        if len(owner):
+            dist, j = cKDTree(vertices[owner]).query(vertices[loose], workers=-1)
+            k_of = M[owner].argmax(1)[j]
+            nrm = np.array([planes[k].normal for k in k_of])
+            off = np.array([planes[k].offset for k in k_of])
+            h = np.einsum("ij,ij->i", out[loose], nrm) - off
+            ok = (dist < NEAR_PLANE_EDGES * beta / LINE_BAND) & (np.abs(h) < thr["delta2_m"])
+            out[loose[ok]] -= h[ok, None] * nrm[ok]
+            moved["projected_beside"] = int(ok.sum())
     # (b) lines where two planes meet. beta: 2.5 median edges, the band of facets an edge's
     # rounding spreads over; a line runs where both planes have vertices within 2 beta of it
     med_edge = beta / LINE_BAND
