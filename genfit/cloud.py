@@ -60,7 +60,7 @@ def choose_origin(points: np.ndarray) -> tuple[float, float, float]:
     return tuple(float(v) for v in np.round(c))
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -190,7 +190,7 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
                              f"(the cloud spans {span})", file=path)
         n_roi = int((~inside).sum())
         pts = pts[inside]
-    return Cloud(np.ascontiguousarray(pts), str(path), _sha256(p), n_read, int((~finite).sum()), n_roi)
+    return Cloud(np.ascontiguousarray(pts), str(path), file_sha256(p), n_read, int((~finite).sum()), n_roi)
 
 
 def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000) -> float:

@@ -7,7 +7,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from genfit.diagnostics import FitFailure, InputError, UsageError
+from genfit.diagnostics import InputError, UsageError
 from genfit.result import save_result
 
 

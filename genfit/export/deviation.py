@@ -78,14 +78,14 @@ def deviation_summary(result: FitResult, dev: np.ndarray, which: np.ndarray) -> 
             "rms_near_m": float(np.sqrt(np.mean(dev[near] ** 2))) if near.any() else None, "parts": parts}
 
 
-def write_deviation(result: FitResult, points: np.ndarray, outdir: Path) -> tuple[Path, Path]:
+def write_deviation(result: FitResult, points: np.ndarray, dev: np.ndarray, which: np.ndarray,
+                    outdir: Path) -> tuple[Path, Path]:
     """deviation.ply (x, y, z float64; deviation float32 in m; part int32, -1 none) and
-    deviation.json (the summary). CloudCompare shows `deviation` as a scalar field."""
-    from plyfile import PlyData, PlyElement
+    deviation.json (the summary); dev, which from `signed_deviation`. CloudCompare shows
+    `deviation` as a scalar field."""
     import io
 
-    parts = [p for inst in result.instances for p in inst.parts]
-    dev, which = signed_deviation(parts, points)
+    from plyfile import PlyData, PlyElement
     arr = np.empty(len(points), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"), ("deviation", "f4"), ("part", "i4")])
     for i, c in enumerate("xyz"):
         arr[c] = points[:, i]

@@ -3,12 +3,10 @@ its attributes (attributes.part_attributes) in the node's `extras`. genfit's fra
 is Y-up, so OCCT's writer converts (a viewer shows the scan's vertical as up)."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 from genfit.export.xde import build_document
-from genfit.result import FitResult, publish
+from genfit.result import FitResult, atomic_output
 
 
 def _deflection(result: FitResult) -> float:
@@ -39,10 +37,7 @@ def write_gltf(result: FitResult, path: Path, plane_size: float = 2.0) -> Path:
     for lab in xde.part_labels:
         BRepMesh_IncrementalMesh(xde.shape_tool.GetShape_s(lab), tol, False, 0.3, False)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".glb", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_output(path, ".glb") as tmp:
         writer = RWGltf_CafWriter(TCollection_AsciiString(tmp), True)
         conv = writer.ChangeCoordinateSystemConverter()
         conv.SetInputLengthUnit(1.0)
@@ -51,8 +46,4 @@ def write_gltf(result: FitResult, path: Path, plane_size: float = 2.0) -> Path:
         info.Add(TCollection_AsciiString("generator"), TCollection_AsciiString(f"genfit {result.genfit}"))
         if not writer.Perform(xde.doc, info, Message_ProgressRange()):
             raise OSError(f"glTF writer failed for {path}")
-        publish(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path

@@ -13,11 +13,11 @@ differs between sources (FIELD_NOTES), and a library mints its own base IRI.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from urllib.parse import quote
 
+from genfit.cloud import file_sha256
 from genfit.result import FitResult, write_atomic
 
 NAMESPACES = {
@@ -30,14 +30,6 @@ NAMESPACES = {
     "genfit": "https://w3id.org/genfit/ns#",
 }
 ANGLES = ("tilt", "azimuth", "heading", "yaw", "pitch", "roll", "angle")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _context(ns: dict) -> dict:
@@ -79,7 +71,7 @@ def jsonld_document(result: FitResult, files: dict[str, Path], base: str | None 
     cads = []
     for role, path in files.items():
         cads.append({"@id": iri(f"cad/{Path(path).name}"), "@type": ["crmdig:D9_Data_Object", "prov:Entity"],
-                     "label": Path(path).name, "genfit:format": role, "sha256": _sha256(Path(path)),
+                     "label": Path(path).name, "genfit:format": role, "sha256": file_sha256(Path(path)),
                      "prov:wasDerivedFrom": {"@id": scan["@id"]}, "prov:wasGeneratedBy": {"@id": iri("fit")},
                      "prov:wasAttributedTo": {"@id": software["@id"]}})
     obj = result.objective

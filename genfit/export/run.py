@@ -65,12 +65,11 @@ def export_result(result: FitResult, formats, outdir: Path, cloud: str | None = 
     if "deviation" in formats or "html" in formats:
         from genfit.export.deviation import signed_deviation, write_deviation
         pts = points if points is not None else _scan_points(result, cloud)
+        dev, which = signed_deviation([p for inst in result.instances for p in inst.parts], pts)
         if "deviation" in formats:
-            written += write_deviation(result, pts, outdir)
+            written += write_deviation(result, pts, dev, which, outdir)
         if "html" in formats:
             from genfit.export.report import write_report
-            parts = [p for inst in result.instances for p in inst.parts]
-            dev, _ = signed_deviation(parts, pts)
             written.append(write_report(result, pts, dev, outdir / "report.html", plane_size))
     if "jsonld" in formats:
         from genfit.export.jsonld import write_jsonld

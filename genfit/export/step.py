@@ -2,12 +2,10 @@
 with its attributes as STEP properties (XDE named data in metadata mode), lengths in metres."""
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 from genfit.export.xde import build_document
-from genfit.result import FitResult, publish
+from genfit.result import FitResult, atomic_output
 
 
 def write_step(result: FitResult, path: Path, plane_size: float = 2.0) -> Path:
@@ -25,18 +23,11 @@ def write_step(result: FitResult, path: Path, plane_size: float = 2.0) -> Path:
     writer.SetNameMode(True)
     writer.SetMetadataMode(True)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".step", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_output(path, ".step") as tmp:
         if not writer.Transfer(xde.doc, STEPControl_StepModelType.STEPControl_AsIs):
             raise OSError(f"STEP transfer failed for {path}")
         if writer.Write(tmp) != IFSelect_ReturnStatus.IFSelect_RetDone:
             raise OSError(f"STEP writer failed for {path}")
-        publish(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 
@@ -51,8 +42,9 @@ def read_step(path: Path) -> list[dict]:
     from OCP.TDocStd import TDocStd_Document
     from OCP.XCAFDoc import XCAFDoc_DocumentTool
 
-    from genfit.export.xde import read_named_data
     import re
+
+    from genfit.export.xde import read_named_data
     keys = sorted(set(re.findall(r"PROPERTY_DEFINITION\('([^']*)'", Path(path).read_text(errors="replace"))))
     reader = STEPCAFControl_Reader()
     reader.SetNameMode(True)

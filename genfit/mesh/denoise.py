@@ -1,23 +1,23 @@
 """Paper 3's adaptive weighted median filter, carried from image windows to point neighbourhoods,
 plus statistical outlier removal.
 
-For each point p with neighbourhood N_k(p) (k nearest, k grown from K_MIN to K_MAX):
-- the local normal n comes from the neighbourhood's covariance; each neighbour q has the signed
-  offset f(q) = n . (q - c) from the neighbourhood centroid c (paper 3's grey value);
-- p is suspect when |f(p) - median f| > d with d = sqrt(sum (f - mean f)^2) / 3 (paper 3's
-  eq. 10); a point that is not suspect at k is tested again at the next, larger k, and one that
-  is never suspect up to K_MAX is signal and stays where it is;
-- a suspect is moved along n to the weighted value g = sum w f with
-  w = (1 / (1 + ((f - mean f) / s)^2)) / sum(...) (eq. 12; s the neighbourhood's spread, which
-  makes paper 3's grey-level weights dimensionless).
-Statistical outlier removal first drops points whose mean distance to their K_SOR neighbours is
-more than `std_ratio` standard deviations above the cloud's mean of that distance.
-
-Scale. The filter needs neighbourhoods wider than the noise (else a neighbourhood is a blob with
-no normal). Dense photogrammetry is often sampled far finer than its noise (1M points, 0.8 mm
-apart, 6 mm noise), so the noise is measured first across scales (`noise_level`: the thickness
-of neighbourhoods once they are 4x wider than thick), the cloud is averaged on a voxel grid of
-that size (each voxel's centroid), and the filter runs on the voxel centroids.
+1. Statistical outlier removal drops points whose mean distance to their K_SOR neighbours is more
+   than `std_ratio` standard deviations above the cloud's mean of that distance.
+2. Scale. The filter needs neighbourhoods wider than the noise (else a neighbourhood is a blob
+   with no normal). Dense photogrammetry is often sampled far finer than its noise (1M points,
+   0.8 mm apart, 6 mm noise), so the noise is measured across scales (`noise_level`) and the
+   cloud is averaged on a voxel grid VOXEL_NOISES noise levels wide (`voxel_average`; sparse
+   voxels, i.e. clutter, are dropped).
+3. The filter (`weighted_median_pass`, `iterations` passes) moves each voxel centroid c: its
+   window is its k nearest points of the cleaned cloud, k grown until the window is 3 noise
+   levels wide (paper 3 grows its window until it decides); the normal n comes from a wider
+   window (NORMAL_K points of a sparser pool); each window point q has the offset
+   f(q) = n . (q - mean) (paper 3's grey value); c is suspect when |f(c) - median f| exceeds
+   one standard error of that median (paper 3's spread / 3 would leave every centre within 2 mm
+   of a 6 mm noise in place), and a suspect moves along n to g = sum w f / sum w with
+   w = 1 / (1 + ((f - mean f) / s)^2) (eq. 11-12; s the window's spread makes paper 3's
+   grey-level weights dimensionless). Each pass halves the offset of a far centre (a k-nearest
+   window leans towards its own side of the surface), hence several passes.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from genfit.diagnostics import InputError
 
-K_MIN, K_MAX = 8, 32     # the neighbourhood grows 8 -> 16 -> 32 (paper 3: 3x3 -> ... -> N_max)
+MIN_POINTS = 33         # fewer points cannot make one filter window
 K_SOR = 16
 
 
@@ -166,8 +166,8 @@ def denoise(points: np.ndarray, iterations: int = 4, std_ratio: float = 2.0, vox
     """Statistical outlier removal, averaging on a voxel grid at the noise scale (`voxel`, m;
     None: VOXEL_NOISES x `noise_level` of the cleaned cloud; 0: none), then `iterations` passes of the adaptive
     weighted median filter."""
-    if len(points) < K_MAX + 1:
-        raise InputError(f"only {len(points)} points: the filter needs at least {K_MAX + 1}", file=path)
+    if len(points) < MIN_POINTS:
+        raise InputError(f"only {len(points)} points: the filter needs at least {MIN_POINTS}", file=path)
     rng = rng or np.random.default_rng(0)
     bad = statistical_outliers(points, K_SOR, std_ratio)
     pts = clean = points[~bad]
@@ -176,7 +176,7 @@ def denoise(points: np.ndarray, iterations: int = 4, std_ratio: float = 2.0, vox
     sparse = 0
     if size and size > 0:
         pts, sparse = voxel_average(pts, size)
-    if len(pts) < K_MAX + 1:
+    if len(pts) < MIN_POINTS:
         raise InputError(f"only {len(pts)} points left after averaging on a {size * 1000:.1f} mm grid", file=path,
                          hint="pass a smaller --voxel")
     pool = clean if len(clean) <= POOL else clean[rng.choice(len(clean), POOL, replace=False)]

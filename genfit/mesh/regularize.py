@@ -183,7 +183,7 @@ def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
     tline = np.full(nv, -1)
     for i in range(len(planes)):
         for j in range(i + 1, len(planes)):
-            if abs(planes[i].normal @ planes[j].normal) > np.cos(thr_rad(thr)):
+            if abs(planes[i].normal @ planes[j].normal) > np.cos(np.radians(thr["delta1_deg"])):
                 continue
             g = _intersect(planes[i], planes[j])
             if g is None:
@@ -260,20 +260,6 @@ def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
     used = [ln for ln in lines if ln.snapped]
     moved["_band"] = band_pair >= 0
     return Regularized(out, faces, planes, used, thr, moved)
-
-
-def thr_rad(thr: dict) -> float:
-    return float(np.radians(thr["delta1_deg"]))
-
-
-def _pairs(s):
-    s = sorted(s)
-    return [(a, b) for i, a in enumerate(s) for b in s[i + 1:]]
-
-
-def _dist_line(x, ln: Line) -> float:
-    r = x - ln.point
-    return float(np.linalg.norm(r - (r @ ln.direction) * ln.direction))
 
 
 def _corner(ps) -> np.ndarray | None:
