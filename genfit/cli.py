@@ -193,7 +193,15 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
         up: Optional[str] = typer.Option(None, "--up", help="the scan's vertical: auto (gravity from its dominant "
                                                           "plane) or X,Y,Z; default +z"),
         exclude: List[str] = typer.Option([], "--exclude",
-                                          help="a result.json whose fitted parts' inliers are taken out first")):
+                                          help="a result.json whose fitted parts' inliers are taken out first"),
+        metric: str = typer.Option("data-to-model", "--metric",
+                                   help="data-to-model (paper 1's robust objective) or model-to-data (paper 2: "
+                                        "from the template's samples to the region)"),
+        roi_points: Optional[str] = typer.Option(None, "--roi-points",
+                                                 help="the region of interest: a file of point indices (one per "
+                                                      "line, or .npy) or of the selected points"),
+        template_samples: int = typer.Option(595, "--template-samples",
+                                             help="model-to-data: samples on the template (paper 2: 595)")):
     """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step. With several models,
     each is fitted and they are ranked (result.json `ranking`); the winner's fit is written."""
     def body():
@@ -203,7 +211,8 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
         from genfit.export.run import parse_formats
         fmts = [f for f in parse_formats(formats) if not (no_step and f == "step")]
         fit_command(args[:-1], args[-1], outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
-                    fmts, _settings, _roi, _parse_values, exclude, up)
+                    fmts, _settings, _roi, _parse_values, exclude, up, metric=metric, roi_points=roi_points,
+                    template_samples=template_samples)
     _run(body)
 
 

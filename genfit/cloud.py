@@ -157,8 +157,9 @@ def _short(e: Exception) -> str:
     return (s[0][:160] if s else type(e).__name__)
 
 
-def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
-    """Read a cloud file; drop non-finite rows; keep points inside roi (xmin,ymin,zmin,xmax,ymax,zmax)."""
+def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarray | None = None) -> Cloud:
+    """Read a cloud file; keep the points of `select` (indices in the file's order) if given; drop
+    non-finite rows; keep points inside roi (xmin,ymin,zmin,xmax,ymax,zmax)."""
     p = Path(path)
     if p.is_dir():
         raise InputError("is a directory, not a point cloud", file=path)
@@ -174,6 +175,11 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None) -> Cloud:
         raise InputError(f"unknown cloud format '{p.suffix}'", file=path,
                          hint="supported: " + ", ".join(sorted(FORMATS)) + ", COLMAP points3D.txt/.bin, Bundler .out")
     pts = read_sfm(p) if kind == "sfm" else _READERS[kind](p)
+    if select is not None:
+        if len(select) and int(np.max(select)) >= len(pts):
+            raise InputError(f"the selection's point index {int(np.max(select))} is beyond the cloud's "
+                             f"{len(pts)} points", file=path, hint="indices count from 0 in the file's order")
+        pts = pts[np.unique(select)]
     n_read = len(pts)
     finite = np.isfinite(pts).all(axis=1)
     pts = pts[finite]

@@ -25,7 +25,8 @@ RANKING_RULE = ("score = F + (k/2) ln N: BIC with the robust objective F (all N 
 
 
 def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
-                as_json, formats, settings_fn, roi_fn, values_fn, exclude=(), up=None) -> None:
+                as_json, formats, settings_fn, roi_fn, values_fn, exclude=(), up=None, metric="data-to-model",
+                roi_points=None, template_samples=595) -> None:
     """Fit one model, or several (model selection: each fitted, ranked by RANKING_RULE, the winner's
     result written with `ranking`)."""
     import math
@@ -55,6 +56,13 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
             raise UsageError("must be a positive integer or 'auto'", field="--instances")
     else:
         n_inst = "auto"
+    from genfit.fit.match import METRICS
+    if metric not in METRICS:
+        raise UsageError(f"unknown metric '{metric}'", field="--metric", hint=" or ".join(METRICS))
+    if len(models) > 1 and metric != "data-to-model":
+        raise UsageError("models are compared on the data-to-model objective", field="--metric")
+    if template_samples < 16:
+        raise UsageError("must be at least 16", field="--template-samples")
     if len(models) > 1 and n_inst != 1:
         raise UsageError("comparing models fits one instance of each", field="--instances",
                          hint="leave --instances out, or fit the winner again with --instances")
@@ -63,7 +71,19 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     programs = [load_model(m) for m in models]
     given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
-    cloud = read_cloud(cloud_path, region)
+    selection = None
+    if roi_points:
+        from genfit.cloud import file_sha256
+        from genfit.roi import read_selection
+        kind, values = read_selection(roi_points)
+        if kind == "indices":
+            cloud = read_cloud(cloud_path, region, select=values)
+        else:  # the selected points themselves are the data
+            cloud = read_cloud(roi_points, region)
+        selection = {"file": str(roi_points), "sha256": file_sha256(Path(roi_points)), "kind": kind,
+                     "points": int(len(cloud.points))}
+    else:
+        cloud = read_cloud(cloud_path, region)
     scan_points = cloud.points  # the whole region, for the deviation and the report
     from genfit.exclude import explained
     excluded = []
@@ -86,9 +106,10 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     for model, program, (s_m, b_m) in zip(models, programs, given):
         sets_v, bounds_v = settings_fn(program, s_m, b_m)
         result, problem = _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective,
-                                     seed, n_inst)
+                                     seed, n_inst, metric, template_samples)
         result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
-                                "roi": list(region) if region else None, "exclude": excluded,
+                                "roi": list(region) if region else None, "roi_points": selection,
+                                "exclude": excluded,
                                 "plane_size": problem.meta["plane_size"]})
         if level is not None:
             _unlevel(result, level)
@@ -170,7 +191,8 @@ def _split_settings(programs, sets, bounds):
     return out
 
 
-def _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective, seed, n_inst):
+def _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective, seed, n_inst,
+               metric="data-to-model", template_samples=595):
     from genfit.compiler.lower import compile_problem
     from genfit.fit.run import FitConfig, fit
     from genfit.problem import ScanInfo
@@ -180,7 +202,8 @@ def _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_sourc
     status, say = _progress()
     try:
         result = fit(problem, local, FitConfig(noise=eps, noise_source=noise_source, objective=objective,
-                                               seed=seed, instances=n_inst, progress=say))
+                                               seed=seed, instances=n_inst, progress=say, metric=metric,
+                                               template_samples=template_samples))
     finally:
         if status:
             status.stop()

@@ -15,7 +15,7 @@ from genfit.diagnostics import InputError
 def explained(points: np.ndarray, result_path: str) -> tuple[np.ndarray, dict]:
     """Boolean mask of the points within the earlier fit's inlier threshold, and a summary."""
     from genfit.compiler.canonical import from_json
-    from genfit.compiler.sdf import KERNELS
+    from genfit.compiler.sdf import kernel
     from genfit.result import load_result
     res = load_result(result_path)
     thr = (res.objective or {}).get("inlier_threshold")
@@ -30,7 +30,7 @@ def explained(points: np.ndarray, result_path: str) -> tuple[np.ndarray, dict]:
             except (KeyError, TypeError, ValueError) as e:
                 raise InputError(f"part {part.get('label', '?')}: unreadable primitive ({e})",
                                  file=result_path) from None
-            d2 = np.asarray(KERNELS[kind](p, (points - t) @ R))
+            d2 = np.asarray(kernel(kind)(p, (points - t) @ R))
             mask |= d2 < thr * thr
             n_parts += 1
     return mask, {"result": str(result_path), "instances": len(res.instances), "parts": n_parts,

@@ -54,7 +54,7 @@ class Param:
 
     @property
     def unit(self) -> str:
-        return {"length": "m", "vec2": "m", "vec3": "m", "angle": "rad"}.get(self.type, "")
+        return {"length": "m", "vec2": "m", "vec3": "m", "angle": "rad", "pose": "m, m, m, rad, rad, rad"}.get(self.type, "")
 
 
 @dataclass(frozen=True)
@@ -148,6 +148,9 @@ class FitProblem:
     violation: Callable | None = None  # theta -> amount by which `require` constraints fail (>= 0)
     area: Callable | None = None  # theta -> total surface area of the active parts (m^2), JAX
     part_frames: Callable | None = None  # theta -> ((n_parts, 3) part origins, (n_parts,) active), JAX
+    template: Callable | None = None  # (theta, n) -> (samples (m, 3), area weights (m,)), JAX: model-to-data
+    feet: Callable | None = None  # (theta, points) -> (n_patches, n, 2) closest-point parameters on B-spline patches
+    sqdistance_warm: Callable | None = None  # (theta, points, feet) -> (n,): sqdistance from those feet
     meta: dict[str, Any] = field(default_factory=dict)
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 

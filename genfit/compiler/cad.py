@@ -38,10 +38,42 @@ def _local_shape(kind: str, v: dict, plane_size: float):
     raise KeyError(kind)
 
 
+def bspline_face(primitive: dict):
+    """A B-spline patch as an OCCT B-spline face (Geom_BSplineSurface), in world coordinates:
+    the exact surface the fit measured against, not a tessellation."""
+    import build123d as bd
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace
+    from OCP.Geom import Geom_BSplineSurface
+    from OCP.collections import Array1_double, Array1_int, Array2_gp_Pnt  # OCP 8's NCollection arrays
+    from OCP.gp import gp_Pnt
+
+    net = np.asarray(primitive["control_points"], float)
+    nu, nv = net.shape[:2]
+    poles = Array2_gp_Pnt(1, nu, 1, nv)
+    for i in range(nu):
+        for j in range(nv):
+            poles.SetValue(i + 1, j + 1, gp_Pnt(*(float(c) for c in net[i, j])))
+
+    def knots_mults(kn):
+        vals, mults = np.unique(np.round(np.asarray(kn, float), 12), return_counts=True)
+        k, m = Array1_double(1, len(vals)), Array1_int(1, len(vals))
+        for i, (a, b) in enumerate(zip(vals, mults)):
+            k.SetValue(i + 1, float(a))
+            m.SetValue(i + 1, int(b))
+        return k, m
+
+    uk, um = knots_mults(primitive["uknots"])
+    vk, vm = knots_mults(primitive["vknots"])
+    surf = Geom_BSplineSurface(poles, uk, vk, um, vm, int(primitive["udegree"]), int(primitive["vdegree"]))
+    return bd.Face(BRepBuilderAPI_MakeFace(surf, 1e-9).Face())
+
+
 def part_shape(primitive: dict, plane_size: float = 2.0):
     """One part's build123d shape, placed in the cloud's coordinates."""
     import build123d as bd
 
+    if primitive.get("type") == "bspline":
+        return bspline_face(primitive)
     kind, R, t, p = from_json(primitive)
     v = dict(zip(LAYOUT[kind], np.asarray(p, float).tolist()))
     shape = _local_shape(kind, v, plane_size)

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from genfit.compiler.bspline import is_bspline, kind_name, knots, parse_kind
 from genfit.compiler.sdf import LAYOUT
 
 
@@ -17,6 +18,11 @@ def _l(v) -> list[float]:
 
 def to_json(kind: str, R, t, p) -> dict:
     R, t, p = np.asarray(R, float), np.asarray(t, float), np.asarray(p, float)
+    if is_bspline(kind):
+        du, dv, nu, nv = parse_kind(kind)
+        net = p.reshape(nu, nv, 3) @ R.T + t
+        return {"type": "bspline", "udegree": du, "vdegree": dv, "uknots": _l(knots(nu, du)),
+                "vknots": _l(knots(nv, dv)), "control_points": [[_l(pt) for pt in row] for row in net]}
     x, z = R[:, 0], R[:, 2]
     v = dict(zip(LAYOUT[kind], p.tolist()))
     if kind == "plane":
@@ -65,6 +71,17 @@ def _frame_zx(z, x):
 def from_json(d: dict) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
     """Canonical dictionary -> (kind, R, t, packed parameters)."""
     k = d["type"]
+    if k == "bspline":
+        net = np.asarray(d["control_points"], float)
+        if net.ndim != 3 or net.shape[2] != 3 or min(net.shape[:2]) < 2:
+            raise ValueError(f"control_points must be rows of 3-d points, not shape {net.shape}")
+        nu, nv = net.shape[:2]
+        du, dv = int(d["udegree"]), int(d["vdegree"])
+        for n, deg, key in ((nu, du, "uknots"), (nv, dv, "vknots")):
+            if not 1 <= deg < n or (key in d and not np.allclose(d[key], knots(n, deg))):
+                raise ValueError(f"only clamped uniform knots of degree 1 .. {n - 1} are supported ({key})")
+        t = net.reshape(-1, 3).mean(0)
+        return kind_name(du, dv, nu, nv), np.eye(3), t, (net - t).reshape(-1)
     if k == "plane":
         return k, _frame_from_z(d["normal"]), np.asarray(d["point"], float), np.zeros(0)
     if k == "rectangle":

@@ -11,6 +11,7 @@ from typing import Any
 
 from genfit.compiler import frames
 from genfit.compiler.affine import translational_loop
+from genfit.compiler.bspline import is_bspline, kind_name
 from genfit.jaxcfg import jnp
 from genfit.compiler.sdf import LAYOUT
 from genfit.diagnostics import ModelError
@@ -59,6 +60,10 @@ class Box(tuple):
     """A range (lo, hi) used in parameter bounds."""
 
 
+class Seq(tuple):
+    """A list value of the language (`[a, b]`, `[e for i in 0 .. n]`); shapes are Python lists."""
+
+
 class Evaluator:
     """Evaluates expressions of `program` with `scan` (may be None) and integer ranges `ranges`.
 
@@ -91,6 +96,11 @@ class Evaluator:
             return -self.expr(e.operand, env)
         if isinstance(e, ir.Attr):
             return self.attr(e, env)
+        if isinstance(e, ir.List):
+            return Seq(self.expr(i, env) for i in e.items)
+        if isinstance(e, ir.ListComp):
+            lo, hi = int(self.expr(e.start, {})), int(self.expr(e.stop, {}))
+            return Seq(self.expr(e.elem, {**env, e.var: k}) for k in range(lo, hi))
         if isinstance(e, ir.Index):
             v, i = self.expr(e.obj, env), self.expr(e.index, env)
             return v[int(i)] if isinstance(i, (int, float)) else jnp.take(v, jnp.round(i).astype(int))
@@ -123,6 +133,8 @@ class Evaluator:
             if e.name == "size":
                 return hi - lo
         v = self.expr(e.obj, env)
+        if isinstance(v, Transform) and e.name == "at":
+            return v.t
         if e.name == "xy":
             return v[:2]
         return v[{"x": 0, "y": 1, "z": 2}[e.name]]
@@ -231,7 +243,7 @@ class Evaluator:
                 out.append(replace(p, mask=_and(mask, p.mask)))
                 continue
             sub = label + "/" + (p.label or str(k)) if multi else label
-            cls = s.cls or p.cls or model.cls or p.kind.capitalize()
+            cls = s.cls or p.cls or model.cls or ("FreeformSurface" if is_bspline(p.kind) else p.kind.capitalize())
             if multi and p.cls:
                 cls = p.cls
             out.append(replace(p, label=sub, cls=cls, mask=_and(mask, p.mask)))
@@ -319,8 +331,20 @@ def make_transform(kind: str, kw) -> Transform:
     return Transform(frames.rot_ypr(kw["yaw"], kw["pitch"], kw["roll"]), jnp.asarray(kw["at"], float))
 
 
+def make_bspline(kw) -> list[PartInst]:
+    """The net, in a frame at its centroid (small local coordinates, whatever the scan's offset)."""
+    rows = [jnp.stack([jnp.asarray(pt, float) for pt in row]) for row in kw["net"]]
+    net = jnp.stack(rows)
+    nu, nv = int(net.shape[0]), int(net.shape[1])
+    du, dv = min(int(kw.get("udegree", 3)), nu - 1), min(int(kw.get("vdegree", 3)), nv - 1)
+    t = jnp.mean(net.reshape(-1, 3), axis=0)
+    return [PartInst(kind_name(du, dv, nu, nv), jnp.eye(3), t, (net - t).reshape(-1), True)]
+
+
 def make_primitive(kind: str, kw) -> list[PartInst]:
     """Keyword arguments (SI) -> one PartInst in its canonical local frame."""
+    if kind == "bspline":
+        return make_bspline(kw)
     if kind == "plane":
         R, t = frames.frame_from_z(kw["normal"]), kw["point"]
     elif kind in ("rectangle", "box"):

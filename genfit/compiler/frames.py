@@ -43,3 +43,16 @@ def compose(a, b):
     """(Ra, ta) after (Rb, tb)."""
     (ra, ta), (rb, tb) = a, b
     return ra @ rb, ra @ tb + ta
+
+
+def rot_vec(r):
+    """Rotation of the rotation vector r (axis times angle, rad): the exponential map. Smooth,
+    with no gimbal lock, for |r| < 2 pi; the box [-pi, pi]^3 holds every orientation."""
+    r = jnp.asarray(r, float)
+    th2 = jnp.sum(r * r)
+    th = jnp.sqrt(jnp.maximum(th2, _EPS))
+    small = th2 < 1e-8
+    a = jnp.where(small, 1 - th2 / 6, jnp.sin(th) / th)
+    b = jnp.where(small, 0.5 - th2 / 24, (1 - jnp.cos(th)) / jnp.where(small, 1.0, th2))
+    k = jnp.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    return jnp.eye(3) + a * k + b * (k @ k)

@@ -7,10 +7,14 @@ import math
 import numpy as np
 
 from genfit.compiler.canonical import to_json
-from genfit.compiler.evaluate import Box, Evaluator, PartArray, PartInst
+from genfit.compiler import frames
+from genfit.compiler import bspline
+from genfit.compiler.bspline import is_bspline
+from genfit.compiler.evaluate import Box, Evaluator, PartArray, PartInst, Transform
 from genfit.jaxcfg import jax, jnp
 from genfit.compiler.sample import sample_parts
-from genfit.compiler.sdf import AREAS, KERNELS
+from genfit.compiler.template import model_samples
+from genfit.compiler.sdf import area as area_of, kernel
 from genfit.diagnostics import ModelError, UsageError
 from genfit.genmodel import ir
 from genfit.genmodel.units import TYPE_SIZE
@@ -34,6 +38,9 @@ def _declared(p: ir.Param, ev: Evaluator, name: str | None = None) -> Param:
             if not isinstance(lo_v, Box):
                 raise ModelError(f"bounds of '{p.name}' must be a range", p.lo.span)
             lo, hi = _np(lo_v[0], size), _np(lo_v[1], size)
+            if p.type == "pose":  # the position's range; the rotation vector spans [-pi, pi]^3
+                lo = np.concatenate([_np(lo_v[0], 3), np.full(3, -math.pi)])
+                hi = np.concatenate([_np(lo_v[1], 3), np.full(3, math.pi)])
         else:
             lo, hi = _np(lo_v, size), _np(ev.expr(p.hi, {}), size)
         if p.type == "int":
@@ -147,6 +154,8 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
             else:
                 v = jnp.asarray(p.fixed if p.fixed is not None else p.default, float)
             out[p.name] = v[0] if p.size == 1 else v
+            if p.type == "pose":
+                out[p.name] = Transform(frames.rot_vec(v[3:]), v[:3])
         return out
 
     def resolve(theta) -> list[PartInst]:
@@ -157,7 +166,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         rows = []
         for q in parts:
             loc = to_local(points, q.t - origin, q.R)
-            d2 = KERNELS[q.kind](q.p, loc)
+            d2 = kernel(q.kind)(q.p, loc)
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
         return jnp.stack(rows)
 
@@ -167,7 +176,26 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
             if isinstance(q, PartArray):
                 rows.append(_array_sq(q, points, origin))
                 continue
-            d2 = KERNELS[q.kind](q.p, to_local(points, q.t - origin, q.R))
+            d2 = kernel(q.kind)(q.p, to_local(points, q.t - origin, q.R))
+            rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
+        return jnp.min(jnp.stack(rows), axis=0)
+
+    def feet(theta, points):
+        """(n_patches, n, 2) foot parameters (u, v) of the points on each B-spline patch."""
+        out = [bspline.feet(q.kind)(q.p, to_local(points, q.t - origin, q.R)) for q in resolve(theta)
+               if is_bspline(q.kind)]
+        return jnp.stack(out) if out else jnp.zeros((0, points.shape[0], 2))
+
+    def sqdistance_warm(theta, points, uv):
+        """sqdistance with the patches' closest-point searches started at uv (see feet)."""
+        rows, k = [], 0
+        for q in resolve(theta):
+            loc = to_local(points, q.t - origin, q.R)
+            if is_bspline(q.kind):
+                d2 = bspline.kernel_warm(q.kind)(q.p, loc, uv[k])
+                k += 1
+            else:
+                d2 = kernel(q.kind)(q.p, loc)
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
         return jnp.min(jnp.stack(rows), axis=0)
 
@@ -190,7 +218,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         set per possible instance (on XLA CPU each small operation costs ~0.1 us)."""
         total = jnp.asarray(0.0)
         for q in ev_fast.model_parts(values(theta)):
-            a = AREAS[q.kind](q.p)
+            a = area_of(q.kind)(q.p)
             if isinstance(q, PartArray):
                 a = a * jnp.maximum(q.stop - q.start, 0)
             total = total + (a if q.mask is True else jnp.where(q.mask, a, 0.0))
@@ -201,6 +229,11 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         ps = resolve(theta)
         return (jnp.stack([jnp.asarray(q.t, float) for q in ps]),
                 jnp.stack([jnp.asarray(q.mask, bool) for q in ps]))
+
+    def template(theta, n: int):
+        """n surface samples at fixed surface parameters, relative to origin, and their area
+        weights (see compiler.template); n is static."""
+        return model_samples(resolve(theta), n, origin)
 
     plane_size = scan.diag if scan is not None else 2.0
 
@@ -227,8 +260,9 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         model=program.main.name, source_ref=source_ref, spec=spec, scan=scan, origin=tuple(float(v) for v in origin),
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
         part_sqdistance=jax.jit(part_sq), part_labels=labels, violation=jax.jit(violation),
-        part_frames=jax.jit(part_frames), area=jax.jit(area),
-        meta={"doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
+        part_frames=jax.jit(part_frames), area=jax.jit(area), template=template,
+        feet=jax.jit(feet), sqdistance_warm=sqdistance_warm,
+        meta={"freeform": any(is_bspline(q.kind) for q in resolve(mid)), "doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
               "plane_size": plane_size,
               "meta": {m.key: _meta_value(ev, m) for m in program.main.meta}},
     )
@@ -253,7 +287,7 @@ def _array_sq(q: PartArray, points, origin):
     for w in (-1.0, 0.0, 1.0):
         j = jnp.clip(k + w, q.start, last)
         loc = to_local(points, t0 + j[:, None] * q.dt, q.R)
-        d2 = KERNELS[q.kind](q.p, loc)
+        d2 = kernel(q.kind)(q.p, loc)
         best = d2 if best is None else jnp.minimum(best, d2)
     valid = q.stop > q.start
     if q.mask is not True:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from genfit.compiler import bspline
 from genfit.compiler.sdf import LAYOUT
 
 
@@ -97,8 +98,10 @@ def sample_parts(parts: list[dict], n: int, rng: np.random.Generator, plane_size
     """parts: resolved parts (kind, R, t, p). Returns points (n, 3) and unit normals (n, 3)."""
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    vals = [dict(zip(LAYOUT[q["kind"]], np.asarray(q["p"], float).tolist())) for q in parts]
-    areas = np.array([_area(q["kind"], v, plane_size) for q, v in zip(parts, vals)])
+    vals = [None if bspline.is_bspline(q["kind"]) else dict(zip(LAYOUT[q["kind"]], np.asarray(q["p"], float).tolist()))
+            for q in parts]
+    areas = np.array([bspline.area_np(q["kind"], q["p"]) if v is None else _area(q["kind"], v, plane_size)
+                      for q, v in zip(parts, vals)])
     if not np.isfinite(areas).all() or areas.sum() <= 0:
         raise ValueError("the model has no surface area at these parameters")
     counts = rng.multinomial(n, areas / areas.sum())
@@ -106,7 +109,8 @@ def sample_parts(parts: list[dict], n: int, rng: np.random.Generator, plane_size
     for q, v, m in zip(parts, vals, counts):
         if m == 0:
             continue
-        lp, ln = _local(q["kind"], v, int(m), rng, plane_size)
+        lp, ln = bspline.sample(q["kind"], np.asarray(q["p"], float), int(m), rng) if v is None else \
+            _local(q["kind"], v, int(m), rng, plane_size)
         R, t = np.asarray(q["R"], float), np.asarray(q["t"], float)
         pts.append(lp @ R.T + t)
         nrms.append(ln @ R.T)

@@ -6,6 +6,7 @@ squares keeps the objective smooth where the distance is zero.
 """
 from __future__ import annotations
 
+from genfit.compiler import bspline
 from genfit.jaxcfg import jnp
 
 LAYOUT = {
@@ -103,3 +104,12 @@ AREAS = {
     "sphere": lambda p: 4 * _PI * p[0] ** 2,
     "torus": lambda p: 4 * _PI ** 2 * p[0] * p[1],
 }
+
+
+def kernel(kind: str):
+    """The squared-distance kernel of a kind, B-spline patches (`bspline[du,dv,nu,nv]`) included."""
+    return bspline.kernel(kind) if bspline.is_bspline(kind) else KERNELS[kind]
+
+
+def area(kind: str):
+    return bspline.area_fn(kind) if bspline.is_bspline(kind) else AREAS[kind]

@@ -16,7 +16,16 @@ NEAR_THRESHOLDS = 5  # points within 5 inlier thresholds of a part count towards
 
 
 def _inside(kind: str, q: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Points (local frame) on the negative side: inside the solid, below a plane."""
+    """Points (local frame) on the negative side: inside the solid, below a plane, behind a
+    B-spline patch (against its normal Su x Sv at the closest point)."""
+    from genfit.compiler import bspline
+    if bspline.is_bspline(kind):
+        from genfit.jaxcfg import jnp
+        du, dv, nu, nv = bspline.parse_kind(kind)
+        net = jnp.asarray(np.reshape(p, (nu, nv, 3)))
+        u, v = bspline.closest_uv(net, jnp.asarray(q), du, dv)
+        S, Su, Sv = (np.asarray(a) for a in bspline.surface(net, u, v, du, dv))
+        return np.sum((q - S) * np.cross(Su, Sv), axis=1) < 0
     rho = np.hypot(q[:, 0], q[:, 1])
     if kind in ("plane", "rectangle", "disc"):
         return q[:, 2] < 0
@@ -38,7 +47,7 @@ def _inside(kind: str, q: np.ndarray, p: np.ndarray) -> np.ndarray:
 def signed_deviation(parts: list[dict], points: np.ndarray, chunk: int = 1 << 18) -> tuple[np.ndarray, np.ndarray]:
     """(signed distance (n,), index of the nearest part (n,)) for points in the cloud's coordinates."""
     from genfit.compiler.canonical import from_json
-    from genfit.compiler.sdf import KERNELS
+    from genfit.compiler.sdf import kernel
     from genfit.jaxcfg import jax, jnp
 
     n = len(points)
@@ -48,7 +57,7 @@ def signed_deviation(parts: list[dict], points: np.ndarray, chunk: int = 1 << 18
     kernels = {}
     for j, part in enumerate(parts):
         kind, R, t, p = from_json(part["primitive"])
-        f = kernels.setdefault(kind, jax.jit(KERNELS[kind]))
+        f = kernels.setdefault(kind, jax.jit(kernel(kind)))
         for a in range(0, n, chunk):
             q = (points[a:a + chunk] - t) @ R  # world -> local
             d = np.sqrt(np.asarray(f(jnp.asarray(p), jnp.asarray(q))))

@@ -38,6 +38,8 @@ class FitConfig:
     candidates: int = 2                 # distinct DE members carried into the polish
     sigma0: float = 0.01                # first sigma of the schedule, as a fraction of the scan diagonal
     min_inliers: int = 30
+    metric: str = "data-to-model"      # or "model-to-data" (paper 2; see fit.match)
+    template_samples: int = 595        # model-to-data: samples on the template (paper 2's n)
     progress: object = None             # callable(message: str) or None
     extra: dict = field(default_factory=dict)
 
@@ -196,7 +198,11 @@ def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx:
 
 
 def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
-    """Fit `problem` to `cloud`: one instance, N instances, or 'auto' (extract, discount, repeat)."""
+    """Fit `problem` to `cloud`: one instance, N instances, or 'auto' (extract, discount, repeat).
+    Freeform templates (B-spline patches, a pose) and the model-to-data metric go to fit.match."""
+    from genfit.fit.match import fit_template, has_freeform
+    if cfg.metric != "data-to-model" or has_freeform(problem):
+        return fit_template(problem, cloud, cfg)
     t_start = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
     points = cloud.points

@@ -14,12 +14,13 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
                   integrality: np.ndarray, sigmas: list[float], rng: np.random.Generator,
                   popsize: int = 15, gens_per_stage: int = 40,
                   on_stage=None, feasible=None, strata: int = 4, rho: float = 0.0,
-                  strata_gens: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  strata_gens: int | None = None, init: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
     The first (coarsest) stage runs once per stratum of the widest integer parameter (see
     `strata_of`), each with its own population; the next stage starts from the best stratum's
     population plus the best member of every other one. Paper 1 splits the domain the same way.
+    init: a population to start from instead (no strata), e.g. a coarser stage's.
     Returns the final population (S, dim), sorted best first, and its energies (S,).
     """
     dim = len(lo)
@@ -42,7 +43,9 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
         return np.asarray(res.population), np.asarray(res.population_energies)
 
     for k, sigma in enumerate(sigmas):
-        if k == 0:
+        if k == 0 and init is not None:
+            pop, energies = run(sigma, np.asarray(init, float), lo, hi, gens_per_stage)
+        elif k == 0:
             runs, parts = [], strata_of(lo, hi, integrality, strata)
             gens = strata_gens or gens_per_stage  # each stratum converges as far as a plain stage would
             for blo, bhi in parts:

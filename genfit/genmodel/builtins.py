@@ -26,6 +26,8 @@ PRIMITIVES: dict[str, tuple[tuple[str, str, object], ...]] = {
     "sphere": (("center", "point", ZERO3), ("radius", "len", REQUIRED)),
     "torus": (("center", "point", ZERO3), ("axis", "dir", PLUS_Z), ("major", "len", REQUIRED),
               ("minor", "len", REQUIRED)),
+    # tensor-product B-spline patch on clamped uniform knots; net: rows (u) of points (v)
+    "bspline": (("net", "net", REQUIRED), ("udegree", "int", 3), ("vdegree", "int", 3)),
 }
 
 TRANSFORMS: dict[str, tuple[tuple[str, str, object], ...]] = {

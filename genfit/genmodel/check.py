@@ -2,41 +2,20 @@
 from __future__ import annotations
 
 import difflib
-from dataclasses import dataclass
-
 from genfit.diagnostics import ModelError
 from genfit.genmodel import ir
 from genfit.genmodel.builtins import (CONSTANTS, FUNCTIONS, PRIMITIVES, REQUIRED, SCAN_ATTRS,
                                       TRANSFORMS)
+from genfit.genmodel.functions import function_type
+from genfit.genmodel.types import BOOL, SHAPE, TRANSFORM, T, mul_dim as _mul_dim, same_dim as _same_dim
 from genfit.genmodel.units import ANGLE, LENGTH, NONE, TYPE_DIMS, UNITS, dim_name
 
-PARAM_TYPES = ("real", "length", "angle", "int", "bool", "vec2", "vec3")
-
-
-@dataclass(frozen=True)
-class T:
-    """A static type: kind in scalar/vec/box/transform/shape/str/bool; dim None = bare number."""
-
-    kind: str
-    n: int = 1
-    dim: tuple[int, int] | None = NONE
-    is_int: bool = False
-
-    def describe(self) -> str:
-        if self.kind == "scalar":
-            return "an integer" if self.is_int else dim_name(self.dim)
-        if self.kind == "vec":
-            return f"a vec{self.n}" + ("" if self.dim in (None, NONE) else f" of {dim_name(self.dim)}s")
-        if self.kind == "box":
-            return f"a {self.n}-d range"
-        return {"transform": "a transform", "shape": "a shape", "str": "a string",
-                "bool": "a boolean"}[self.kind]
-
-
-SHAPE, TRANSFORM, BOOL = T("shape"), T("transform"), T("bool")
+PARAM_TYPES = ("real", "length", "angle", "int", "bool", "vec2", "vec3", "pose")
 
 
 def param_type(p: ir.Param) -> T:
+    if p.type == "pose":  # position + rotation vector: used as a transform (`place * shape`)
+        return TRANSFORM
     if p.type in ("vec2", "vec3"):
         return T("vec", int(p.type[-1]), LENGTH)
     if p.type == "bool":
@@ -51,20 +30,9 @@ def _arg_type(spec: str) -> T:
             "dir": T("vec", 3, None), "bool": BOOL}[spec]
 
 
-def _same_dim(a, b) -> bool:
-    return a is None or b is None or tuple(a) == tuple(b)
-
-
 def _suggest(name: str, options) -> str | None:
     m = difflib.get_close_matches(name, list(options), n=1)
     return f"did you mean '{m[0]}'?" if m else None
-
-
-def _mul_dim(a, b, sign=1):
-    if a is None and b is None:
-        return None
-    a, b = a or NONE, b or NONE
-    return (a[0] + sign * b[0], a[1] + sign * b[1])
 
 
 def const_value(e) -> float | None:
@@ -117,9 +85,15 @@ class Checker:
             return t
         if isinstance(e, ir.Attr):
             return self.attr(e, env)
+        if isinstance(e, (ir.List, ir.ListComp)):
+            return self.list_type(e, env)
         if isinstance(e, ir.Index):
             t = self.expr(e.obj, env)
             it = self.expr(e.index, env)
+            if t.kind == "list":
+                if it.kind != "scalar" or not it.is_int:
+                    raise ModelError("a list index must be an integer constant or loop variable", e.index.span)
+                return t.elem
             if t.kind != "vec":
                 raise ModelError(f"cannot index {t.describe()}", e.span)
             if it.kind != "scalar" or not (it.is_int or it.dim is None):
@@ -139,6 +113,8 @@ class Checker:
             kind, n = SCAN_ATTRS[e.name]
             return T("box", n, LENGTH) if kind == "box" else _arg_type(kind)
         t = self.expr(e.obj, env)
+        if t.kind == "transform" and e.name == "at":
+            return T("vec", 3, LENGTH)
         comps = {"x": 0, "y": 1, "z": 2}
         if t.kind == "vec" and e.name in comps and comps[e.name] < t.n:
             return T("scalar", 1, t.dim)
@@ -182,8 +158,62 @@ class Checker:
             return T("scalar", 1, a.dim)
         raise ModelError(f"unknown operator '{op}'", e.span)
 
+    def list_type(self, e, env) -> T:
+        if isinstance(e, ir.ListComp):
+            lo, hi = const_value(e.start), const_value(e.stop)
+            for node, v in ((e.start, lo), (e.stop, hi)):
+                if v is None or v != int(v):
+                    raise ModelError("the bounds of a list comprehension must be integer constants", node.span)
+            if e.var in env:
+                raise ModelError(f"'{e.var}' hides an earlier name", e.span)
+            elem = self.expr(e.elem, {**env, e.var: T("scalar", 1, None, True)})
+            if hi <= lo:
+                raise ModelError(f"empty list: {int(lo)} .. {int(hi)}", e.span)
+            return T("list", int(hi - lo), elem=elem)
+        if not e.items:
+            raise ModelError("empty list", e.span)
+        types = [self.expr(i, env) for i in e.items]
+        for node, t in zip(e.items[1:], types[1:]):
+            a = types[0]
+            if (t.kind, t.n) != (a.kind, a.n) or not _same_dim(t.dim, a.dim) or \
+                    (a.kind == "list" and (t.elem is None) != (a.elem is None)):
+                raise ModelError(f"list items must have one type: {a.describe()}, then {t.describe()}", node.span)
+        return T("list", len(types), elem=types[0])
+
+    def bspline(self, e: ir.Call, env) -> T:
+        """bspline(net: [[point, ...], ...], udegree: 3, vdegree: 3): a rectangular net of at
+        least 2 x 2 points; each degree a constant below its direction's count of points."""
+        sig = [n for n, _, _ in PRIMITIVES["bspline"]]
+        given = {sig[i]: a for i, a in enumerate(e.args)}
+        for k in e.kwargs:
+            if k.name not in sig:
+                raise ModelError(f"'bspline' has no argument '{k.name}'", k.span,
+                                 hint=_suggest(k.name, sig) or "arguments: " + ", ".join(sig))
+            given[k.name] = k.value
+        if "net" not in given:
+            raise ModelError("'bspline' needs argument 'net' (a list of rows of control points)", e.span)
+        net = self.expr(given["net"], env)
+        if net.kind != "list" or net.elem.kind != "list" or net.elem.elem.kind != "vec" or net.elem.elem.n != 3:
+            raise ModelError(f"a B-spline net must be a list of rows of vec3 points, not {net.describe()}",
+                             given["net"].span, hint="e.g. [[vec3(i * 1 mm, j * 1 mm, 0) for j in 0 .. 4] for i in 0 .. 4]")
+        if not _same_dim(net.elem.elem.dim, LENGTH):
+            raise ModelError(f"control points must be lengths, not {dim_name(net.elem.elem.dim)}", given["net"].span)
+        _rows_equal(given["net"])
+        for name, count in (("udegree", net.n), ("vdegree", net.elem.n)):
+            if count < 2:
+                raise ModelError(f"a B-spline net needs at least 2 points in each direction, not {count}",
+                                 given["net"].span)
+            if name in given:
+                d = const_value(given[name])
+                if d is None or d != int(d) or not 1 <= d < count:
+                    raise ModelError(f"'{name}' must be an integer constant from 1 to {count - 1} "
+                                     f"(the net has {count} points in that direction)", given[name].span)
+        return SHAPE
+
     def call(self, e: ir.Call, env) -> T:
         f = e.func
+        if f == "bspline":
+            return self.bspline(e, env)
         if f in PRIMITIVES or f in TRANSFORMS:
             sig = PRIMITIVES.get(f) or TRANSFORMS[f]
             self.bind(e, [(n, _arg_type(s), d is not REQUIRED) for n, s, d in sig], env, f)
@@ -200,99 +230,7 @@ class Checker:
         return self.function(e, f, args)
 
     def function(self, e: ir.Call, f: str, args: list[T]) -> T:
-        def need(n):
-            if len(args) != n:
-                raise ModelError(f"'{f}' takes {n} argument{'s' if n != 1 else ''}, got {len(args)}", e.span)
-
-        def scalar(i):
-            if args[i].kind != "scalar":
-                raise ModelError(f"argument {i + 1} of '{f}' must be a number, not {args[i].describe()}",
-                                 e.args[i].span)
-            return args[i]
-
-        if f in ("sin", "cos", "tan"):
-            need(1)
-            if scalar(0).dim not in (None, NONE, ANGLE):
-                raise ModelError(f"'{f}' needs an angle, not {dim_name(args[0].dim)}", e.args[0].span)
-            return T("scalar", 1, NONE)
-        if f in ("asin", "acos", "atan"):
-            need(1)
-            scalar(0)
-            return T("scalar", 1, ANGLE)
-        if f == "atan2":
-            need(2)
-            if not _same_dim(scalar(0).dim, scalar(1).dim):
-                raise ModelError("unit mismatch in atan2", e.span)
-            return T("scalar", 1, ANGLE)
-        if f == "sqrt":
-            need(1)
-            d = scalar(0).dim
-            if d not in (None, NONE) and (d[0] % 2 or d[1] % 2):
-                raise ModelError(f"square root of {dim_name(d)}", e.span)
-            return T("scalar", 1, None if d is None else (d[0] // 2, d[1] // 2))
-        if f in ("abs", "floor", "round"):
-            need(1)
-            t = scalar(0)
-            return T("scalar", 1, t.dim, t.is_int or f != "abs")
-        if f in ("min", "max"):
-            if len(args) < 2:
-                raise ModelError(f"'{f}' takes at least 2 arguments", e.span)
-            for i in range(len(args)):
-                scalar(i)
-                if not _same_dim(args[0].dim, args[i].dim):
-                    raise ModelError(f"unit mismatch in '{f}'", e.args[i].span)
-            return T("scalar", 1, next((a.dim for a in args if a.dim is not None), None),
-                     all(a.is_int for a in args))
-        if f == "clamp":
-            need(3)
-            for i in range(3):
-                scalar(i)
-                if not _same_dim(args[0].dim, args[i].dim):
-                    raise ModelError("unit mismatch in 'clamp'", e.args[i].span)
-            return T("scalar", 1, next((a.dim for a in args if a.dim is not None), None))
-        if f == "lerp":
-            need(3)
-            a, b, t = args
-            if a.kind != b.kind or a.n != b.n or not _same_dim(a.dim, b.dim):
-                raise ModelError(f"lerp between {a.describe()} and {b.describe()}", e.span)
-            if scalar(2).dim not in (None, NONE):
-                raise ModelError("lerp's third argument must be dimensionless", e.args[2].span)
-            return a
-        if f == "vec2":
-            need(2)
-            if not _same_dim(scalar(0).dim, scalar(1).dim):
-                raise ModelError("unit mismatch between vec2 components", e.span)
-            return T("vec", 2, args[0].dim if args[0].dim is not None else args[1].dim)
-        if f == "vec3":
-            if len(args) == 2 and args[0].kind == "vec" and args[0].n == 2:
-                scalar(1)
-                if not _same_dim(args[0].dim, args[1].dim):
-                    raise ModelError("unit mismatch between vec3 components", e.span)
-                return T("vec", 3, args[0].dim if args[0].dim is not None else args[1].dim)
-            need(3)
-            dims = [scalar(i).dim for i in range(3)]
-            known = [d for d in dims if d is not None]
-            if any(d != known[0] for d in known):
-                raise ModelError("unit mismatch between vec3 components", e.span)
-            return T("vec", 3, known[0] if known else None)
-        if f in ("norm", "normalize"):
-            need(1)
-            if args[0].kind != "vec":
-                raise ModelError(f"'{f}' needs a vector", e.args[0].span)
-            return T("scalar", 1, args[0].dim) if f == "norm" else T("vec", args[0].n, NONE)
-        if f in ("dot", "cross"):
-            need(2)
-            if args[0].kind != "vec" or args[1].kind != "vec" or args[0].n != args[1].n:
-                raise ModelError(f"'{f}' needs two vectors of one size", e.span)
-            if f == "cross" and args[0].n != 3:
-                raise ModelError("cross needs vec3s", e.span)
-            d = _mul_dim(args[0].dim, args[1].dim)
-            return T("scalar", 1, d) if f == "dot" else T("vec", 3, d)
-        if f == "union":
-            if not args or any(a.kind != "shape" for a in args):
-                raise ModelError("union takes one or more shapes", e.span)
-            return SHAPE
-        raise ModelError(f"unknown function '{f}'", e.span)
+        return function_type(e, f, args)
 
     def bind(self, e: ir.Call, sig: list[tuple[str, T, bool]], env, what: str) -> None:
         names = [n for n, _, _ in sig]
@@ -336,6 +274,16 @@ class Checker:
             raise ModelError(f"unknown parameter type '{p.type}'", p.type_span,
                              hint=_suggest(p.type, PARAM_TYPES) or "types: " + ", ".join(PARAM_TYPES))
         t = param_type(p)
+        if p.type == "pose":
+            if p.lo is None or p.hi is not None or p.default is not None:
+                raise ModelError(f"pose '{p.name}' takes the range of its position, e.g. 'in scan.box' "
+                                 "(its rotation spans every orientation)", p.span,
+                                 hint=f"fix it with --set {p.name}=x,y,z,rx,ry,rz or narrow it with --bound")
+            bt = self.expr(p.lo, env)
+            if bt.kind != "box" or bt.n != 3:
+                raise ModelError(f"the position range of pose '{p.name}' must be a 3-d range such as scan.box, "
+                                 f"not {bt.describe()}", p.lo.span)
+            return
         if p.lo is None and p.default is None:
             raise ModelError(f"parameter '{p.name}' needs bounds ('in lo .. hi') or a value ('= v')", p.span)
         if p.lo is not None:
@@ -417,6 +365,15 @@ class Checker:
                 raise ModelError("'require' compares two numbers", r.span)
             if not _same_dim(a.dim, b.dim):
                 raise ModelError(f"unit mismatch in 'require': {dim_name(a.dim)} {r.op} {dim_name(b.dim)}", r.span)
+
+
+def _rows_equal(net) -> None:
+    """A written-out net must be rectangular (comprehensions are by construction)."""
+    if isinstance(net, ir.List):
+        sizes = [len(r.items) if isinstance(r, ir.List) else None for r in net.items]
+        known = [s for s in sizes if s is not None]
+        if known and any(s != known[0] for s in known):
+            raise ModelError(f"the rows of a B-spline net must have one length, not {known}", net.span)
 
 
 def _src(e) -> str:

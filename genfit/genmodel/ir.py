@@ -80,7 +80,26 @@ class Call:
     span: Span
 
 
-Expr = Num | Name | Str | Bool | BinOp | Neg | Attr | Index | Call
+@dataclass(frozen=True)
+class List:
+    """`[a, b, c]`: a list of values of one type (a B-spline's control points)."""
+
+    items: tuple["Expr", ...]
+    span: Span
+
+
+@dataclass(frozen=True)
+class ListComp:
+    """`[expr for i in start .. stop]` (stop exclusive; constant bounds)."""
+
+    elem: "Expr"
+    var: str
+    start: "Expr"
+    stop: "Expr"
+    span: Span
+
+
+Expr = Num | Name | Str | Bool | BinOp | Neg | Attr | Index | Call | List | ListComp
 
 # --- statements --------------------------------------------------------------------------------
 

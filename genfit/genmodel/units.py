@@ -14,8 +14,9 @@ UNITS: dict[str, tuple[float, tuple[int, int]]] = {
 }
 
 TYPE_DIMS = {"real": NONE, "length": LENGTH, "angle": ANGLE, "int": NONE,
-             "vec2": LENGTH, "vec3": LENGTH, "bool": NONE}
-TYPE_SIZE = {"real": 1, "length": 1, "angle": 1, "int": 1, "vec2": 2, "vec3": 3, "bool": 1}
+             "vec2": LENGTH, "vec3": LENGTH, "bool": NONE, "pose": LENGTH}
+# a pose is (x, y, z, rx, ry, rz): position, then a rotation vector (axis times angle, rad)
+TYPE_SIZE = {"real": 1, "length": 1, "angle": 1, "int": 1, "vec2": 2, "vec3": 3, "bool": 1, "pose": 6}
 
 
 def dim_name(dim) -> str:

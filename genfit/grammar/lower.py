@@ -68,6 +68,14 @@ class _Lower(Transformer):
         return ir.Index(items[0], items[1], self._span(meta))
 
     @v_args(meta=True)
+    def list(self, meta, items):
+        return ir.List(tuple(i for i in items if i is not None), self._span(meta))
+
+    @v_args(meta=True)
+    def listcomp(self, meta, items):
+        return ir.ListComp(items[0], str(items[1]), items[2], items[3], self._span(meta))
+
+    @v_args(meta=True)
     def kwarg(self, meta, items):
         return ir.KwArg(str(items[0]), items[1], self._span(items[0]))
 

@@ -12,9 +12,9 @@ from genfit.result import FitResult
 
 
 def _closest(kind, R, t, p, pts):
-    from genfit.compiler.sdf import KERNELS
+    from genfit.compiler.sdf import kernel
     from genfit.jaxcfg import jax, jnp
-    f = KERNELS[kind]
+    f = kernel(kind)
     grad = jax.vmap(jax.grad(lambda q: f(jnp.asarray(p), q[None])[0]))
     q = (pts - t) @ R
     d2 = np.asarray(f(jnp.asarray(p), jnp.asarray(q)))

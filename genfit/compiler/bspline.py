@@ -1,0 +1,250 @@
+"""Tensor-product B-spline surface patches: basis, evaluation, closest point, area, samples.
+
+A patch has a control net `(nu, nv, 3)` and degrees `(du, dv)` on clamped uniform knot vectors
+over [0, 1] (the surface passes through the net's corners). Its kind string carries that static
+structure, `bspline[du,dv,nu,nv]`, so compiled kernels know their shapes; the packed parameters
+are the net, flattened, in the part's local frame.
+
+The distance from a point to the patch is the distance to its closest point: start at the
+nearest sample of a tessellation (8 per knot span and direction), then Gauss-Newton steps on
+(u, v) clamped to the domain, so points beyond the patch measure to its boundary. The parameters
+of the foot point are held constant for the derivatives (envelope theorem: the derivative of a
+minimum over (u, v) is the partial derivative at the minimiser), so gradients reach the net and
+the pose through the surface point alone.
+"""
+from __future__ import annotations
+
+import re
+from functools import lru_cache
+
+import numpy as np
+
+from genfit.jaxcfg import jax, jnp
+
+_KIND = re.compile(r"^bspline\[(\d+),(\d+),(\d+),(\d+)\]$")
+GRID_PER_SPAN = 8       # tessellation samples per knot span (start points of the closest-point search)
+NEWTON_STEPS = 4
+_EPS = 1e-24
+
+
+def kind_name(du: int, dv: int, nu: int, nv: int) -> str:
+    return f"bspline[{du},{dv},{nu},{nv}]"
+
+
+def parse_kind(kind: str) -> tuple[int, int, int, int] | None:
+    m = _KIND.match(kind)
+    return tuple(int(g) for g in m.groups()) if m else None
+
+
+def is_bspline(kind: str) -> bool:
+    return kind.startswith("bspline[")
+
+
+def knots(n: int, d: int) -> np.ndarray:
+    """Clamped uniform knot vector of n control points and degree d on [0, 1]."""
+    inner = np.arange(1, n - d) / (n - d)
+    return np.concatenate([np.zeros(d + 1), inner, np.ones(d + 1)])
+
+
+def basis(u, t: np.ndarray, d: int, xp=jnp):
+    """Cox-de Boor: values of all n = len(t) - d - 1 basis functions at u (m,) -> (m, n).
+    xp: jax.numpy (traced) or numpy (static tables); the knots are static."""
+    L = len(t)
+    n = L - d - 1
+    u = xp.clip(u, 0.0, 1.0)
+    left, right = t[:-1], t[1:]
+    N = ((u[:, None] >= left) & (u[:, None] < right)).astype(float)
+    last = np.zeros(L - 1)
+    last[n - 1] = 1.0  # u = 1 belongs to the last non-empty span
+    N = xp.where(u[:, None] >= 1.0, last, N)
+    for k in range(1, d + 1):
+        da = t[k:L - 1] - t[:L - 1 - k]
+        db = t[k + 1:L] - t[1:L - k]
+        a = xp.where(da > 0, (u[:, None] - t[:L - 1 - k]) / np.where(da > 0, da, 1.0), 0.0)
+        b = xp.where(db > 0, (t[k + 1:L] - u[:, None]) / np.where(db > 0, db, 1.0), 0.0)
+        N = a * N[:, :-1] + b * N[:, 1:]
+    return N
+
+
+def basis_d(u, t: np.ndarray, d: int):
+    """(basis values, derivatives with respect to u), each (m, n)."""
+    return jax.jvp(lambda x: basis(x, t, d), (u,), (jnp.ones_like(u),))
+
+
+@lru_cache(maxsize=64)
+def _static(du: int, dv: int, nu: int, nv: int):
+    tu, tv = knots(nu, du), knots(nv, dv)
+    gu = np.linspace(0, 1, GRID_PER_SPAN * (nu - du) + 1)
+    gv = np.linspace(0, 1, GRID_PER_SPAN * (nv - dv) + 1)
+    Bu, Bv = basis(gu, tu, du, np), basis(gv, tv, dv, np)
+    return tu, tv, gu, gv, Bu, Bv
+
+
+def surface(net, u, v, du: int, dv: int):
+    """Points S(u, v) (m, 3) with first derivatives Su, Sv (m, 3) of the net (nu, nv, 3)."""
+    nu, nv = net.shape[0], net.shape[1]
+    Nu, dNu = basis_d(u, knots(nu, du), du)
+    Nv, dNv = basis_d(v, knots(nv, dv), dv)
+    S = jnp.einsum("mi,ijk,mj->mk", Nu, net, Nv)
+    Su = jnp.einsum("mi,ijk,mj->mk", dNu, net, Nv)
+    Sv = jnp.einsum("mi,ijk,mj->mk", Nu, net, dNv)
+    return S, Su, Sv
+
+
+def grid_points(net, du: int, dv: int):
+    """The tessellation (Gu, Gv, 3) and its parameters."""
+    nu, nv = net.shape[0], net.shape[1]
+    _, _, gu, gv, Bu, Bv = _static(du, dv, nu, nv)
+    return jnp.einsum("ai,ijk,bj->abk", Bu, net, Bv), gu, gv
+
+
+def closest_uv(net, q, du: int, dv: int):
+    """(u, v) of the closest surface point to each of q (n, 3), not differentiated."""
+    net = jax.lax.stop_gradient(net)
+    q = jax.lax.stop_gradient(q)
+    G, gu, gv = grid_points(net, du, dv)
+    flat = G.reshape(-1, 3)
+    d2 = jnp.sum(q * q, 1)[:, None] - 2 * q @ flat.T + jnp.sum(flat * flat, 1)[None, :]
+    k = jnp.argmin(d2, axis=1)
+    u = jnp.asarray(gu)[k // len(gv)]
+    v = jnp.asarray(gv)[k % len(gv)]
+    return newton_uv(net, q, u, v, du, dv, NEWTON_STEPS)
+
+
+def newton_uv(net, q, u, v, du: int, dv: int, steps: int):
+    """Gauss-Newton steps on the foot parameters (u, v) of q, from the given start, clamped to
+    the domain; a step moves at most two tessellation cells. Not differentiated."""
+    net, q = jax.lax.stop_gradient(net), jax.lax.stop_gradient(q)
+    nu, nv = net.shape[0], net.shape[1]
+    hu, hv = 2.0 / (GRID_PER_SPAN * (nu - du)), 2.0 / (GRID_PER_SPAN * (nv - dv))
+    for _ in range(steps):
+        S, Su, Sv = surface(net, u, v, du, dv)
+        r = S - q
+        a, b, c = jnp.sum(Su * Su, 1), jnp.sum(Su * Sv, 1), jnp.sum(Sv * Sv, 1)
+        gu_, gv_ = jnp.sum(Su * r, 1), jnp.sum(Sv * r, 1)
+        lam = 1e-9 * (a + c) + _EPS
+        det = (a + lam) * (c + lam) - b * b
+        det = jnp.where(jnp.abs(det) > _EPS, det, _EPS)
+        u = jnp.clip(u - jnp.clip(((c + lam) * gu_ - b * gv_) / det, -hu, hu), 0.0, 1.0)
+        v = jnp.clip(v - jnp.clip(((a + lam) * gv_ - b * gu_) / det, -hv, hv), 0.0, 1.0)
+    return jax.lax.stop_gradient(u), jax.lax.stop_gradient(v)
+
+
+WARM_STEPS = 2  # Newton steps from the last call's foot points (paper 2's warm start)
+
+
+@lru_cache(maxsize=64)
+def kernel_warm(kind: str):
+    """(p, q, uv (n, 2)) -> squared distances, starting the closest-point search at uv (the feet of
+    a nearby theta) instead of the tessellation: no grid search."""
+    du, dv, nu, nv = parse_kind(kind)
+
+    def f(p, q, uv):
+        net = jnp.reshape(p, (nu, nv, 3))
+        u, v = newton_uv(net, q, uv[:, 0], uv[:, 1], du, dv, WARM_STEPS)
+        S, _, _ = surface(net, u, v, du, dv)
+        return jnp.sum((S - q) ** 2, axis=1)
+    return f
+
+
+@lru_cache(maxsize=64)
+def feet(kind: str):
+    """(p, q) -> (n, 2) foot parameters of the closest points."""
+    du, dv, nu, nv = parse_kind(kind)
+
+    def f(p, q):
+        return jnp.stack(closest_uv(jnp.reshape(p, (nu, nv, 3)), q, du, dv), axis=1)
+    return f
+
+
+@lru_cache(maxsize=64)
+def kernel(kind: str):
+    """Squared distance kernel (p, q) -> (n,) of a patch kind (see sdf.KERNELS)."""
+    du, dv, nu, nv = parse_kind(kind)
+
+    def f(p, q):
+        net = jnp.reshape(p, (nu, nv, 3))
+        u, v = closest_uv(net, q, du, dv)
+        S, _, _ = surface(net, u, v, du, dv)
+        return jnp.sum((S - q) ** 2, axis=1)
+    return f
+
+
+def area_fn(kind: str):
+    """Surface area (m^2) from the tessellation's quads."""
+    du, dv, nu, nv = parse_kind(kind)
+
+    def f(p):
+        G, _, _ = grid_points(jnp.reshape(p, (nu, nv, 3)), du, dv)
+        a = G[1:, 1:] - G[:-1, :-1]
+        b = G[:-1, 1:] - G[1:, :-1]
+        c = jnp.cross(a, b)
+        return 0.5 * jnp.sum(jnp.sqrt(jnp.sum(c * c, axis=-1) + _EPS))
+    return f
+
+
+def template_grid(kind: str, n: int):
+    """About n parameter pairs at the centres of an even grid, with the shape (mu, mv) chosen
+    from the net's proportions; static (numpy)."""
+    du, dv, nu, nv = parse_kind(kind)
+    ratio = max(nu - du, 1) / max(nv - dv, 1)
+    mu = max(2, int(round(np.sqrt(n * ratio))))
+    mv = max(2, int(round(n / mu)))
+    u = (np.arange(mu) + 0.5) / mu
+    v = (np.arange(mv) + 0.5) / mv
+    U, V = np.meshgrid(u, v, indexing="ij")
+    return U.reshape(-1), V.reshape(-1), 1.0 / (mu * mv)
+
+
+def basis_deriv_np(u: np.ndarray, t: np.ndarray, d: int) -> np.ndarray:
+    """Derivatives of the n basis functions at u (numpy): d/du N_i,d = d N_i,d-1 / (t_i+d - t_i)
+    - d N_i+1,d-1 / (t_i+d+1 - t_i+1)."""
+    n = len(t) - d - 1
+    if d == 0:
+        return np.zeros((len(u), n))
+    low = basis(u, t, d - 1, np)  # n + 1 functions of degree d - 1 on the same knots
+    a = t[d:d + n] - t[:n]
+    b = t[d + 1:d + 1 + n] - t[1:n + 1]
+    return d * (np.where(a > 0, low[:, :n] / np.where(a > 0, a, 1), 0)
+                - np.where(b > 0, low[:, 1:n + 1] / np.where(b > 0, b, 1), 0))
+
+
+@lru_cache(maxsize=64)
+def _template_tables(kind: str, n: int):
+    du, dv, nu, nv = parse_kind(kind)
+    u, v, cell = template_grid(kind, n)
+    tu, tv = knots(nu, du), knots(nv, dv)
+    return (basis(u, tu, du, np), basis_deriv_np(u, tu, du), basis(v, tv, dv, np), basis_deriv_np(v, tv, dv), cell)
+
+
+def template_samples(kind: str, p, n: int):
+    """Points (m, 3) on the patch at about n fixed parameters (template_grid) and their area
+    weights |Su x Sv| du dv (m,): the samples of paper 2's integral distance. The basis tables
+    are static, so a call is three small contractions."""
+    du, dv, nu, nv = parse_kind(kind)
+    Bu, dBu, Bv, dBv, cell = _template_tables(kind, n)
+    net = jnp.reshape(p, (nu, nv, 3))
+    S = jnp.einsum("mi,ijk,mj->mk", Bu, net, Bv)
+    Su = jnp.einsum("mi,ijk,mj->mk", dBu, net, Bv)
+    Sv = jnp.einsum("mi,ijk,mj->mk", Bu, net, dBv)
+    c = jnp.cross(Su, Sv)
+    return S, jnp.sqrt(jnp.sum(c * c, axis=1) + _EPS) * cell
+
+
+def sample(kind: str, p: np.ndarray, m: int, rng: np.random.Generator):
+    """m points uniform by area on the patch, with unit normals (Su x Sv), numpy."""
+    du, dv, nu, nv = parse_kind(kind)
+    net = jnp.asarray(np.reshape(p, (nu, nv, 3)))
+    u, v = rng.random(4 * m + 64), rng.random(4 * m + 64)
+    S, Su, Sv = (np.asarray(a) for a in surface(net, jnp.asarray(u), jnp.asarray(v), du, dv))
+    c = np.cross(Su, Sv)
+    w = np.linalg.norm(c, axis=1)
+    if not np.isfinite(w).all() or w.sum() <= 0:
+        raise ValueError("the B-spline patch has no area (its control net is degenerate)")
+    pick = rng.choice(len(u), size=m, p=w / w.sum())
+    nrm = c[pick] / np.maximum(w[pick, None], 1e-300)
+    return S[pick], nrm
+
+
+def area_np(kind: str, p: np.ndarray) -> float:
+    return float(area_fn(kind)(jnp.asarray(p)))

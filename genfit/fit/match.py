@@ -1,0 +1,291 @@
+"""Matching a freeform template to a region of interest (paper 2), from no initial values.
+
+Coarse to fine, as paper 2 proposes: differential evolution on sparse subsamples of template and
+data (70 and 230 points, paper 2's sparse case) with a quarter of the population started from
+the principal-axes alignments of template and region (`pose_seeds`), then at full density, then
+a gradient polish of the model-to-data metric (fit.freeform). With the data-to-model metric (the
+default), the result is polished once more on the robust objective of paper 1 with exact
+point-to-patch distances: the data's point spacing no longer enters, and the standard errors come
+from that objective's curvature (fit.uncertainty), whichever metric was chosen.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from genfit.fit.freeform import TEMPLATE_SAMPLES, data_surface, make_model_to_data, time_one
+from genfit.fit.polish import polish
+from genfit.fit.search import _feasible_init, anneal_search
+from genfit.jaxcfg import jax, jnp
+from genfit.problem import FitProblem
+
+COARSE_TEMPLATE, COARSE_DATA = 70, 230   # paper 2's sparse case
+SEED_GENS = 80                           # generations of the search around each pose seed
+
+
+def _around(problem: FitProblem, seed, lo, hi, dpos: float, drot: float):
+    """Bounds around a seed's pose (the pose parameter's position +- dpos, rotation vector +-
+    drot), every other parameter over its own bounds."""
+    blo, bhi = lo.copy(), hi.copy()
+    k = 0
+    for p in problem.spec.free:
+        if p.type == "pose":
+            blo[k:k + 3] = np.maximum(lo[k:k + 3], seed[k:k + 3] - dpos)
+            bhi[k:k + 3] = np.minimum(hi[k:k + 3], seed[k:k + 3] + dpos)
+            blo[k + 3:k + 6] = np.maximum(lo[k + 3:k + 6], seed[k + 3:k + 6] - drot)
+            bhi[k + 3:k + 6] = np.minimum(hi[k + 3:k + 6], seed[k + 3:k + 6] + drot)
+        k += p.size
+    return blo, bhi
+
+
+def pose_seeds(problem: FitProblem, data: np.ndarray) -> list[np.ndarray]:
+    """Candidate values of theta aligning the template's principal axes with the data's: for a
+    model with one `pose` parameter, the four proper rotations taking the template's PCA frame
+    (at the middle of the other parameters' bounds) to the region's, each placing the template's
+    centroid on the data's. A classic start for rigid registration; the search refines them."""
+    from scipy.spatial.transform import Rotation
+
+    spec = problem.spec
+    poses = [p for p in spec.free if p.type == "pose"]
+    if len(poses) != 1:
+        return []
+    lo, hi = spec.bounds()
+    base = (lo + hi) / 2
+    k = 0
+    for p in spec.free:
+        if p is poses[0]:
+            break
+        k += p.size
+    origin = np.asarray(problem.origin)
+    base[k:k + 6] = np.r_[origin, 0.0, 0.0, 0.0]  # identity pose: samples in the template's own frame
+    s, w = (np.asarray(a) for a in jax.jit(lambda t: problem.template(t, 400))(base))
+
+    def frame(x, wt):
+        c = np.sum(wt[:, None] * x, 0) / np.sum(wt)
+        cov = np.einsum("n,ni,nj->ij", wt, x - c, x - c)
+        return c, np.linalg.eigh(cov)[1][:, ::-1]  # columns: largest spread first
+
+    ct, Et = frame(s, w)
+    cd, Ed = frame(data, np.ones(len(data)))
+    out = []
+    for f in ((1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)):
+        R = Ed @ np.diag(f) @ Et.T
+        if np.linalg.det(R) < 0:
+            R = Ed @ np.diag(np.array(f) * (1, 1, -1)) @ Et.T
+        theta = base.copy()
+        theta[k:k + 3] = cd + origin - R @ ct
+        theta[k + 3:k + 6] = Rotation.from_matrix(R).as_rotvec()
+        out.append(np.clip(theta, lo, hi))
+    return out
+
+
+def _seeded_population(seeds, n_pop, lo, hi, integ, rng, feasible) -> np.ndarray:
+    """A random population with a quarter of its members near the seeds (positions within 5% of
+    the bounds' span, rotation vectors within 0.15 rad, other parameters anywhere)."""
+    span = np.where(hi > lo, hi - lo, 1.0)
+    pop = _feasible_init(n_pop, lo, span, integ, rng, feasible)
+    if not seeds:
+        return pop
+    m = max(len(seeds), n_pop // 4)
+    for i in range(m):
+        x = pop[i].copy()
+        s = seeds[i % len(seeds)]
+        near = np.abs(s - (lo + hi) / 2) < 1e-12  # the seed's own free choices: keep the random draw
+        x = np.where(near, x, s + rng.normal(0, 1, len(s)) * np.minimum(0.05 * span, 0.15))
+        if i < len(seeds):
+            x = np.where(near, x, s)
+        pop[i] = np.clip(x, lo, hi)
+    return pop
+
+
+def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Generator,
+                      n_template: int = TEMPLATE_SAMPLES, popsize: int = 15, coarse_gens: int = 200,
+                      fine_gens: int = 25, say=None, surface: bool = True) -> dict:
+    """Global search coarse to fine, then polish; returns theta, e and the figures of each stage."""
+    lo, hi = problem.spec.bounds()
+    integ = problem.spec.integrality()
+    diag = float(np.linalg.norm(data.max(0) - data.min(0)))
+    rows = data_surface(data)
+    sub = rows if len(rows) <= COARSE_DATA else rows[rng.choice(len(rows), COARSE_DATA, replace=False)]
+    n_coarse = min(COARSE_TEMPLATE, n_template)
+    # the search's cover cap: twice the larger of the data's and the template samples' spacing
+    spacing = float(np.median(rows[:, 6])) / 1.1
+
+    def cap(n_data, n_t):
+        s_d = spacing * np.sqrt(len(rows) / n_data)
+        return 2.0 * max(s_d, s_d * np.sqrt(n_data / n_t))
+    coarse = make_model_to_data(problem, n_coarse, diag, surface, cover=cap(len(sub), n_coarse))
+    fine_search = make_model_to_data(problem, n_template, diag, surface, cover=cap(len(rows), n_template))
+    fine = make_model_to_data(problem, n_template, diag, surface)
+    points_only = make_model_to_data(problem, n_template, diag, False)
+    feasible = None
+    if problem.violation is not None and problem.meta.get("n_requires"):
+        viol = jax.jit(jax.vmap(problem.violation))
+        feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
+    stages = []
+    t0 = time.perf_counter()
+    seeds = pose_seeds(problem, data)
+    n_pop = max(popsize * len(lo), 20)
+    init = _seeded_population(seeds, n_pop, lo, hi, integ, rng, feasible)
+    pop, en = anneal_search(coarse, sub, lo, hi, integ, [1.0], rng, popsize=popsize, gens_per_stage=coarse_gens,
+                            init=init)
+    # and one small search around each seed: position within 15% of the region's size, rotation
+    # within 20 deg, the shape anywhere; a wide search alone can settle on a flattened template
+    pools = [pop]
+    for sd in seeds:
+        blo, bhi = _around(problem, sd, lo, hi, 0.15 * diag, 0.35)
+        start = _feasible_init(n_pop // 2, blo, np.where(bhi > blo, bhi - blo, 1.0), integ, rng, feasible)
+        start[0] = np.clip(sd, blo, bhi)
+        p_s, _ = anneal_search(coarse, sub, blo, bhi, integ, [1.0], rng, popsize=popsize // 2,
+                               gens_per_stage=SEED_GENS, init=start)
+        pools.append(p_s)
+    pool = np.concatenate(pools)
+    score = fine_search.values(pool, rows)
+    pop = pool[np.argsort(score)[:n_pop]]
+    stages.append({"stage": "coarse", "template_samples": coarse.n_template, "data_points": len(sub),
+                   "searches": len(pools), "score": float(np.min(score)), "seconds": time.perf_counter() - t0})
+    if say:
+        say(f"model-to-data, coarse: score {np.min(score) * 1000:.3f} mm")
+    t1 = time.perf_counter()
+    # the fine stage starts from the best of all coarse searches, rescored at full density
+    pop, en = anneal_search(fine_search, rows, lo, hi, integ, [1.0], rng, popsize=popsize, gens_per_stage=fine_gens,
+                            init=pop)
+    stages.append({"stage": "fine", "template_samples": fine.n_template, "data_points": len(data),
+                   "score": float(en[0]), "seconds": time.perf_counter() - t1})
+    t2 = time.perf_counter()
+    best, best_e = pop[0], float("inf")
+    for cand in pop[:2]:
+        theta, _ = polish(fine, cand, rows, 0.0, lo, hi, integ, maxiter=150)
+        v = float(fine.value(theta, rows))
+        if v < best_e:
+            best, best_e = theta, v
+    stages.append({"stage": "polish", "e": best_e, "seconds": time.perf_counter() - t2})
+    if say:
+        say(f"model-to-data, polished: e = {best_e * 1000:.4f} mm")
+    n_s = int(jax.eval_shape(lambda t: problem.template(t, n_template)[1], best).shape[0])
+    return {"theta": best, "e": best_e, "pose_seeds": len(seeds), "stages": stages, "rows": rows,
+            "measure": {"surface": fine if surface else make_model_to_data(problem, n_template, diag, True),
+                        "points": points_only},
+            "search_s": t2 - t0, "polish_s": time.perf_counter() - t2, "n_template": n_s,
+            "n_data": int(len(data)), "evaluation_ms": time_one(fine, best, rows)}
+
+
+
+def has_freeform(problem: FitProblem) -> bool:
+    """Models with B-spline patches or a pose parameter are matched as templates (this module):
+    the spine's search would spend minutes on exact point-to-patch distances."""
+    return bool(problem.meta.get("freeform")) or any(p.type == "pose" for p in problem.spec.free)
+
+
+class _WarmRobust:
+    """Paper 1's robust objective over a fixed region with the B-spline feet of the previous
+    round as the closest-point search's start (paper 2's warm start of correspondences): each
+    round is a smooth function of theta, and one call costs a few Newton steps, not a search."""
+
+    def __init__(self, problem: FitProblem):
+        viol = problem.violation or (lambda theta: 0.0)
+
+        def f(theta, points, uv, s2):
+            v = viol(theta)
+            n = points.shape[0]
+            return jnp.sum(-jnp.expm1(-problem.sqdistance_warm(theta, points, uv) / s2)) + \
+                jnp.where(v > 0, n * (1 + v), 0.0)
+        self._v = jax.jit(f)
+        self._g = jax.jit(jax.grad(f))
+        self.uv = None
+
+    def value(self, theta, points, s2, rho=0.0, size=0):
+        return self._v(jnp.asarray(theta, float), points, self.uv, s2)
+
+    def value_and_grad(self, theta, points, s2, rho=0.0, size=0):
+        t = jnp.asarray(theta, float)
+        return self._v(t, points, self.uv, s2), self._g(t, points, self.uv, s2)
+
+
+def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: float, rounds: int = 3) -> np.ndarray:
+    """Paper 1's robust objective over the region, at 16, 4 and 1 sigma (the first wide enough to
+    pull a template shifted along its ridge back, where the ridge fades out); at each sigma a few
+    rounds, the feet recomputed from scratch between rounds."""
+    obj = _WarmRobust(problem)
+    lo, hi = problem.spec.bounds()
+    integ = problem.spec.integrality()
+    pts = jnp.asarray(points, float)
+    for s in (16 * sigma, 4 * sigma, sigma):
+        for _ in range(rounds):
+            obj.uv = problem.feet(jnp.asarray(theta, float), pts)
+            new, _ = polish(obj, theta, pts, s * s, lo, hi, integ, maxiter=60)
+            moved = np.max(np.abs(new - theta) / np.where(hi > lo, hi - lo, 1.0))
+            theta = new
+            if moved < 1e-7:
+                break
+    return theta
+
+
+def fit_template(problem: FitProblem, cloud, cfg):
+    """One template matched to the region (the cloud, already cut to the region of interest)."""
+    from genfit.cloud import estimate_noise
+    from genfit.diagnostics import InputError, UsageError
+    from genfit.fit.objective import make_objective, sigma_for_noise
+    from genfit.fit.run import _instance
+    from genfit.fit.freeform import FORMULA
+    from genfit.result import FitResult
+
+    t_start = time.perf_counter()
+    if cfg.instances != 1:
+        raise UsageError("a freeform template is matched once per region of interest", field="--instances",
+                         hint="select each region with --roi or --roi-points and fit it on its own")
+    if cfg.metric not in METRICS:
+        raise UsageError(f"unknown metric '{cfg.metric}'", field="--metric", hint=" or ".join(METRICS))
+    rng = np.random.default_rng(cfg.seed)
+    points = cloud.points
+    if len(points) < max(10, problem.spec.dim + 1):
+        raise InputError(f"the region of interest holds {len(points)} points: too few to fit "
+                         f"{problem.spec.dim} parameters", file=cloud.path)
+    if cfg.noise is not None:
+        eps, eps_src = float(cfg.noise), cfg.noise_source or "given (--noise)"
+    else:
+        eps, eps_src = estimate_noise(points, rng), "estimated (median thickness of 16-point neighbourhoods)"
+    say = cfg.progress
+    run = fit_model_to_data(problem, points, rng, n_template=cfg.template_samples, say=say)
+    theta = run["theta"]
+    sigma = sigma_for_noise(eps)
+    t_polish = time.perf_counter()
+    if cfg.metric == "data-to-model":
+        theta = polish_data_to_model(problem, theta, points, sigma)
+    d2m_s = time.perf_counter() - t_polish
+    rows, n_t = run["rows"], run["n_template"]
+    e_surface = float(run["measure"]["surface"].value(theta, rows))
+    e_points = float(run["measure"]["points"].value(theta, rows))
+    inst, _ = _instance(problem, theta, points, eps, sigma, 0)
+    objective = {
+        "type": cfg.metric,
+        "formula": METRICS[cfg.metric],
+        "model_to_data": {"formula": FORMULA, "e_surface": e_surface, "e_points": e_points,
+                          "meaning": "mean distance from the template's area-weighted samples to the region: "
+                                     "e_points to the nearest data point (paper 2's e), e_surface to that "
+                                     "point's tangent plane (10 neighbours)",
+                          "template_samples": n_t, "data_points": int(len(points)),
+                          "evaluation_ms": run["evaluation_ms"]},
+        "search": {"stages": run["stages"], "pose_seeds": run["pose_seeds"],
+                   "rule": "differential evolution on the model-to-data metric, coarse (70 template samples, "
+                           "230 data points) then fine, then L-BFGS-B" +
+                           ("; then paper 1's robust objective at 16, 4 and 1 sigma" if cfg.metric == "data-to-model" else "")},
+        "noise": eps, "noise_source": eps_src, "sigma": sigma, "inlier_threshold": 2.5 * sigma,
+        "value": e_surface if cfg.metric == "model-to-data" else
+        float(make_objective(problem, "robust").value(theta, points, sigma ** 2)),
+        "uncertainty": "standard errors from the robust data-to-model objective's curvature at the optimum "
+                       "(fit.uncertainty), whichever metric was minimised",
+    }
+    t_end = time.perf_counter()
+    return FitResult(model={}, cloud=cloud.info(), objective=objective, instances=[inst],
+                     timing={"total_s": t_end - t_start, "search_s": run["search_s"],
+                             "polish_s": run["polish_s"] + d2m_s},
+                     settings={"seed": cfg.seed, "instances": 1, "metric": cfg.metric,
+                               "template_samples": cfg.template_samples})
+
+
+METRICS = {
+    "data-to-model": "sum 1 - exp(-d^2/sigma^2), d from each point of the region to the model (paper 1)",
+    "model-to-data": "mean over the template's samples of the distance to the region's surface (paper 2)",
+}
