@@ -217,6 +217,27 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
 
 
 @app.command()
+def landscape(args: List[str] = typer.Argument(..., metavar="MODEL CLOUD", help="the model and the cloud of the fit"),
+              result: str = typer.Option(..., "--result", help="the fit's result.json"),
+              param: List[str] = typer.Option(..., "--param", help="a free parameter (NAME or NAME[K]); twice for a map"),
+              span: float = typer.Option(10.0, "--span", help="half-range in standard errors (or 5% of the bounds)"),
+              steps: int = typer.Option(41, "--steps", help="samples per axis"),
+              out: Path = typer.Option(Path("landscape.png"), "-o", help="the PNG (values go beside it as .json)"),
+              metric: Optional[str] = typer.Option(None, "--metric", help="default: the fit's own"),
+              instance: int = typer.Option(0, "--instance", help="which instance of result.json"),
+              roi_points: Optional[str] = typer.Option(None, "--roi-points", help="default: the fit's own")):
+    """Plot the objective around a fitted optimum against one parameter (a curve) or two (a map),
+    like paper 2's sensitivity figures: how well the data determine each parameter."""
+    def body():
+        from genfit.commands import landscape_command
+        if len(args) != 2:
+            raise UsageError("expected MODEL CLOUD", field="landscape")
+        for p in landscape_command(args[0], args[1], result, param, span, steps, out, metric, instance, roi_points):
+            typer.echo(f"wrote {p}")
+    _run(body)
+
+
+@app.command()
 def export(result: str = typer.Argument(..., help="a result.json"),
            to: str = typer.Option("step", "--to", help="formats, comma-separated: step,gltf,ifc,jsonld,deviation,html "
                                                       "or all"),

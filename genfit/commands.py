@@ -33,7 +33,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
 
     import numpy as np
 
-    from genfit.cloud import choose_origin, estimate_noise, read_cloud
+    from genfit.cloud import choose_origin, estimate_noise
     from genfit.fit.objective import OBJECTIVES
     from genfit.load import load_model
 
@@ -71,19 +71,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     programs = [load_model(m) for m in models]
     given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
-    selection = None
-    if roi_points:
-        from genfit.cloud import file_sha256
-        from genfit.roi import read_selection
-        kind, values = read_selection(roi_points)
-        if kind == "indices":
-            cloud = read_cloud(cloud_path, region, select=values)
-        else:  # the selected points themselves are the data
-            cloud = read_cloud(roi_points, region)
-        selection = {"file": str(roi_points), "sha256": file_sha256(Path(roi_points)), "kind": kind,
-                     "points": int(len(cloud.points))}
-    else:
-        cloud = read_cloud(cloud_path, region)
+    cloud, selection = read_region(cloud_path, region, roi_points)
     scan_points = cloud.points  # the whole region, for the deviation and the report
     from genfit.exclude import explained
     excluded = []
@@ -141,6 +129,22 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
     else:
         _summary(result, outdir, [p.name for p in written])
+
+
+def read_region(cloud_path, region, roi_points):
+    """The cloud cut to --roi (a box) and --roi-points (a selection, see genfit.roi); returns the
+    cloud and a record of the selection for result.json (None without one)."""
+    from genfit.cloud import file_sha256, read_cloud
+    if not roi_points:
+        return read_cloud(cloud_path, region), None
+    from genfit.roi import read_selection
+    kind, values = read_selection(roi_points)
+    if kind == "indices":
+        cloud = read_cloud(cloud_path, region, select=values)
+    else:  # the selected points themselves are the data
+        cloud = read_cloud(roi_points, region)
+    return cloud, {"file": str(roi_points), "sha256": file_sha256(Path(roi_points)), "kind": kind,
+                   "points": int(len(cloud.points))}
 
 
 def _level(cloud, up, seed):
@@ -245,3 +249,73 @@ def _summary(result, outdir: Path, written=()) -> None:
                       str(r["inliers"]))
         con.print(t)
     con.print(f"wrote {outdir / 'result.json'}" + "".join(f", {outdir / n}" for n in written))
+
+
+def landscape_command(model, cloud_path, result_path, params, span, steps, out, metric=None, instance=0,
+                      roi_points=None) -> list:
+    """`genfit landscape`: the objective around a fitted optimum (see genfit.landscape)."""
+    import numpy as np
+
+    from genfit.cloud import choose_origin
+    from genfit.compiler.lower import compile_problem
+    from genfit.landscape import resolve_axis, stderr_of, theta_of, write_landscape
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    from genfit.result import load_result
+
+    if not 1 <= len(params) <= 2:
+        raise UsageError("give one --param (a curve) or two (a map)", field="--param")
+    if steps < 3 or steps > 400:
+        raise UsageError("must be 3 .. 400", field="--steps")
+    if not span > 0:
+        raise UsageError("must be positive", field="--span")
+    res = load_result(result_path)
+    if not 0 <= instance < len(res.instances):
+        raise UsageError(f"result.json has {len(res.instances)} instance(s)", field="--instance")
+    st = res.settings or {}
+    sel = roi_points or (st.get("roi_points") or {}).get("file")
+    cloud, _ = read_region(cloud_path, tuple(st["roi"]) if st.get("roi") else None, sel)
+    if st.get("exclude"):
+        from genfit.exclude import explained
+        for ex in st["exclude"]:
+            mask, _ = explained(cloud.points, ex["result"])
+            cloud = replace(cloud, points=np.ascontiguousarray(cloud.points[~mask]))
+    if st.get("up"):
+        from genfit.frame import level_points
+        lv = st["up"]
+        cloud = replace(cloud, points=np.ascontiguousarray(
+            level_points(cloud.points, np.asarray(lv["rotation"]), np.asarray(lv["about"]))))
+    program = load_model(model)
+    origin = choose_origin(cloud.points)
+    bounds = {k: (list(np.atleast_1d(v[0])), list(np.atleast_1d(v[1]))) for k, v in (st.get("bound") or {}).items()}
+    problem = compile_problem(program, ScanInfo.of(cloud.points), st.get("set") or {}, bounds,
+                              source_ref=model, origin=origin)
+    inst = res.instances[instance]
+    theta = theta_of(problem.spec, inst.params)
+    se = stderr_of(problem.spec, inst.stderr)
+    axes = [resolve_axis(problem.spec, p) for p in params]
+    pts = cloud.recentred(origin).points
+    kind = metric or res.objective.get("type", "robust")
+    lo, hi = problem.spec.bounds()
+    if kind == "model-to-data":
+        from genfit.fit.freeform import data_surface, make_model_to_data
+        n_t = int(st.get("template_samples") or 595)
+        diag = float(np.linalg.norm(pts.max(0) - pts.min(0)))
+        m2d, rows = make_model_to_data(problem, n_t, diag, True), data_surface(pts)
+        fn, ylabel = (lambda c: m2d.values(c, rows) * 1000.0), "model-to-data distance e (mm)"
+    elif kind in ("robust", "data-to-model", "lsq"):
+        from genfit.fit.objective import make_objective
+        sigma = float(res.objective.get("sigma") or 0) or None
+        if sigma is None:
+            raise UsageError("result.json has no objective.sigma", field="--result")
+        obj = make_objective(problem, "lsq" if kind == "lsq" else "robust")
+        fn = lambda c: obj.values(c, pts, sigma ** 2)  # noqa: E731
+        ylabel = "sum of squares (m^2)" if kind == "lsq" else f"robust objective F (sigma {sigma * 1000:.3g} mm)"
+    else:
+        raise UsageError(f"unknown metric '{kind}'", field="--metric", hint="data-to-model or model-to-data")
+    from genfit.landscape import landscape
+    data = landscape(fn, theta, axes, se, lo, hi, span, steps)
+    data.update({"model": res.model.get("name"), "result": str(result_path), "metric": kind,
+                 "span_stderr": span, "instance": inst.id})
+    title = f"{inst.id}: {kind} around the fit ({len(pts)} points)"
+    return write_landscape(data, Path(out), ylabel, title)

@@ -23,7 +23,7 @@ from genfit.jaxcfg import jax, jnp
 
 _KIND = re.compile(r"^bspline\[(\d+),(\d+),(\d+),(\d+)\]$")
 GRID_PER_SPAN = 8       # tessellation samples per knot span (start points of the closest-point search)
-NEWTON_STEPS = 4
+NEWTON_STEPS = 5
 _EPS = 1e-24
 
 
@@ -50,12 +50,11 @@ def basis(u, t: np.ndarray, d: int, xp=jnp):
     """Cox-de Boor: values of all n = len(t) - d - 1 basis functions at u (m,) -> (m, n).
     xp: jax.numpy (traced) or numpy (static tables); the knots are static."""
     L = len(t)
-    n = L - d - 1
-    u = xp.clip(u, 0.0, 1.0)
+    u = xp.where(u < 0.0, 0.0, xp.where(u > 1.0, 1.0, u))  # not clip: its derivative is 1/2 at 0 and 1
     left, right = t[:-1], t[1:]
     N = ((u[:, None] >= left) & (u[:, None] < right)).astype(float)
     last = np.zeros(L - 1)
-    last[n - 1] = 1.0  # u = 1 belongs to the last non-empty span
+    last[np.nonzero(t[:-1] < t[1:])[0][-1]] = 1.0  # u = 1 belongs to the last non-empty span
     N = xp.where(u[:, None] >= 1.0, last, N)
     for k in range(1, d + 1):
         da = t[k:L - 1] - t[:L - 1 - k]
@@ -113,21 +112,39 @@ def closest_uv(net, q, du: int, dv: int):
 
 def newton_uv(net, q, u, v, du: int, dv: int, steps: int):
     """Gauss-Newton steps on the foot parameters (u, v) of q, from the given start, clamped to
-    the domain; a step moves at most two tessellation cells. Not differentiated."""
+    the domain; a step moves at most two tessellation cells; at an edge of the domain a step
+    pushing outward becomes a step along the edge; the best (u, v) seen is returned, so no step
+    makes the distance worse than the start's. Not differentiated."""
     net, q = jax.lax.stop_gradient(net), jax.lax.stop_gradient(q)
     nu, nv = net.shape[0], net.shape[1]
     hu, hv = 2.0 / (GRID_PER_SPAN * (nu - du)), 2.0 / (GRID_PER_SPAN * (nv - dv))
-    for _ in range(steps):
+    best_u, best_v, best_d = u, v, None
+    for k in range(steps + 1):
         S, Su, Sv = surface(net, u, v, du, dv)
         r = S - q
+        d2 = jnp.sum(r * r, 1)
+        if best_d is None:
+            best_d = d2
+        else:
+            better = d2 < best_d
+            best_u, best_v = jnp.where(better, u, best_u), jnp.where(better, v, best_v)
+            best_d = jnp.minimum(d2, best_d)
+        if k == steps:
+            break
         a, b, c = jnp.sum(Su * Su, 1), jnp.sum(Su * Sv, 1), jnp.sum(Sv * Sv, 1)
         gu_, gv_ = jnp.sum(Su * r, 1), jnp.sum(Sv * r, 1)
         lam = 1e-9 * (a + c) + _EPS
         det = (a + lam) * (c + lam) - b * b
         det = jnp.where(jnp.abs(det) > _EPS, det, _EPS)
-        u = jnp.clip(u - jnp.clip(((c + lam) * gu_ - b * gv_) / det, -hu, hu), 0.0, 1.0)
-        v = jnp.clip(v - jnp.clip(((a + lam) * gv_ - b * gu_) / det, -hv, hv), 0.0, 1.0)
-    return jax.lax.stop_gradient(u), jax.lax.stop_gradient(v)
+        su = -((c + lam) * gu_ - b * gv_) / det
+        sv = -((a + lam) * gv_ - b * gu_) / det
+        out_u = ((u <= 0.0) & (su < 0)) | ((u >= 1.0) & (su > 0))
+        out_v = ((v <= 0.0) & (sv < 0)) | ((v >= 1.0) & (sv > 0))
+        su, sv = jnp.where(out_v, -gu_ / (a + lam), su), jnp.where(out_u, -gv_ / (c + lam), sv)
+        su, sv = jnp.where(out_u, 0.0, su), jnp.where(out_v, 0.0, sv)
+        u = jnp.clip(u + jnp.clip(su, -hu, hu), 0.0, 1.0)
+        v = jnp.clip(v + jnp.clip(sv, -hv, hv), 0.0, 1.0)
+    return jax.lax.stop_gradient(best_u), jax.lax.stop_gradient(best_v)
 
 
 WARM_STEPS = 2  # Newton steps from the last call's foot points (paper 2's warm start)
@@ -247,4 +264,9 @@ def sample(kind: str, p: np.ndarray, m: int, rng: np.random.Generator):
 
 
 def area_np(kind: str, p: np.ndarray) -> float:
-    return float(area_fn(kind)(jnp.asarray(p)))
+    """Area of the tessellation (numpy, exact zero for a net without area)."""
+    du, dv, nu, nv = parse_kind(kind)
+    _, _, _, _, Bu, Bv = _static(du, dv, nu, nv)
+    G = np.einsum("ai,ijk,bj->abk", Bu, np.reshape(np.asarray(p, float), (nu, nv, 3)), Bv)
+    c = np.cross(G[1:, 1:] - G[:-1, :-1], G[:-1, 1:] - G[1:, :-1])
+    return float(0.5 * np.sum(np.linalg.norm(c, axis=-1)))

@@ -254,8 +254,10 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     if spec.dim:
         lo, hi = spec.bounds()
         mid = (lo + hi) / 2
-    labels = [q.label for q in resolve(mid)]
+    at_mid = resolve(mid)
+    labels = [q.label for q in at_mid]
     _check_finite_structure(labels, program)
+    _check_patches(at_mid, program)
     return FitProblem(
         model=program.main.name, source_ref=source_ref, spec=spec, scan=scan, origin=tuple(float(v) for v in origin),
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
@@ -304,6 +306,24 @@ def _meta_value(ev: Evaluator, m: ir.Meta):
         return f if math.isfinite(f) else None
     except Exception:
         return None
+
+
+def _check_patches(parts: list[PartInst], program: ir.Program) -> None:
+    """A B-spline net without area (all control points on one line or point) or with NaN, at the
+    middle of the bounds, is a modelling error, not something a fit could repair."""
+    for q in parts:
+        if not is_bspline(q.kind):
+            continue
+        p = np.asarray(q.p, float)
+        if not np.isfinite(p).all():
+            raise ModelError(f"B-spline patch '{q.label}' has non-finite control points at the middle of the "
+                             "bounds", program.main.span)
+        net = p.reshape(-1, 3)
+        size = float(np.ptp(net, axis=0).max()) if len(net) else 0.0
+        if not size > 0 or bspline.area_np(q.kind, p) <= 1e-9 * size * size:
+            raise ModelError(f"B-spline patch '{q.label}' is degenerate at the middle of the bounds: its control "
+                             "net spans no area (its points lie on one line or one point)", program.main.span,
+                             hint="check the net's expressions; every row needs points apart from the others")
 
 
 def _check_finite_structure(labels: list[str], program: ir.Program) -> None:

@@ -16,12 +16,13 @@ import numpy as np
 
 from genfit.fit.freeform import TEMPLATE_SAMPLES, data_surface, make_model_to_data, time_one
 from genfit.fit.polish import polish
-from genfit.fit.search import _feasible_init, anneal_search
+from genfit.fit.search import _feasible_init, anneal_search, distinct
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
 COARSE_TEMPLATE, COARSE_DATA = 70, 230   # paper 2's sparse case
 SEED_GENS = 80                           # generations of the search around each pose seed
+POLISHED = 2                             # distinct candidates polished on the model-to-data metric
 
 
 def _around(problem: FitProblem, seed, lo, hi, dpos: float, drot: float):
@@ -100,8 +101,8 @@ def _seeded_population(seeds, n_pop, lo, hi, integ, rng, feasible) -> np.ndarray
 
 
 def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Generator,
-                      n_template: int = TEMPLATE_SAMPLES, popsize: int = 15, coarse_gens: int = 200,
-                      fine_gens: int = 25, say=None, surface: bool = True) -> dict:
+                      n_template: int = TEMPLATE_SAMPLES, popsize: int = 15, coarse_gens: int = 120,
+                      fine_gens: int = 0, say=None, surface: bool = True) -> dict:
     """Global search coarse to fine, then polish; returns theta, e and the figures of each stage."""
     lo, hi = problem.spec.bounds()
     integ = problem.spec.integrality()
@@ -149,18 +150,20 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
         say(f"model-to-data, coarse: score {np.min(score) * 1000:.3f} mm")
     t1 = time.perf_counter()
     # the fine stage starts from the best of all coarse searches, rescored at full density
-    pop, en = anneal_search(fine_search, rows, lo, hi, integ, [1.0], rng, popsize=popsize, gens_per_stage=fine_gens,
-                            init=pop)
-    stages.append({"stage": "fine", "template_samples": fine.n_template, "data_points": len(data),
-                   "score": float(en[0]), "seconds": time.perf_counter() - t1})
+    if fine_gens > 0:
+        pop, en = anneal_search(fine_search, rows, lo, hi, integ, [1.0], rng, popsize=popsize, gens_per_stage=fine_gens,
+                                init=pop)
+        stages.append({"stage": "fine", "template_samples": fine.n_template, "data_points": len(data),
+                       "score": float(en[0]), "seconds": time.perf_counter() - t1})
     t2 = time.perf_counter()
-    best, best_e = pop[0], float("inf")
-    for cand in pop[:2]:
-        theta, _ = polish(fine, cand, rows, 0.0, lo, hi, integ, maxiter=150)
-        v = float(fine.value(theta, rows))
-        if v < best_e:
-            best, best_e = theta, v
-    stages.append({"stage": "polish", "e": best_e, "seconds": time.perf_counter() - t2})
+    best, best_j = pop[0], float("inf")
+    for cand in distinct(pop, np.zeros(len(pop)), lo, hi, POLISHED):
+        theta, _ = polish(fine, cand, rows, 0.0, lo, hi, integ, maxiter=80)
+        j = float(fine_search.value(theta, rows))  # chosen by the search's score: see `cover`
+        if j < best_j:
+            best, best_j = theta, j
+    best_e = float(fine.value(best, rows))
+    stages.append({"stage": "polish", "e": best_e, "score": best_j, "seconds": time.perf_counter() - t2})
     if say:
         say(f"model-to-data, polished: e = {best_e * 1000:.4f} mm")
     n_s = int(jax.eval_shape(lambda t: problem.template(t, n_template)[1], best).shape[0])
@@ -203,7 +206,32 @@ class _WarmRobust:
         return self._v(t, points, self.uv, s2), self._g(t, points, self.uv, s2)
 
 
-def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: float, rounds: int = 3) -> np.ndarray:
+def _slide(problem: FitProblem, theta, pts, s2: float, lo, hi, steps: int = 8):
+    """The template moved along its longest axis by up to 10% of its length, in `steps` steps
+    each way, keeping the best start for the polish. Along a ridge only its faded ends tell the
+    position, and a wide sigma blurs them: a polish alone can stop a millimetre off."""
+    from genfit.fit.objective import make_objective
+    k = 0
+    for p in problem.spec.free:
+        if p.type == "pose":
+            break
+        k += p.size
+    else:
+        return theta
+    s, w = (np.asarray(a) for a in problem.template(jnp.asarray(theta, float), 200))
+    c = np.sum(w[:, None] * s, 0) / np.sum(w)
+    cov = np.einsum("n,ni,nj->ij", w, s - c, s - c) / np.sum(w)
+    val, vec = np.linalg.eigh(cov)
+    axis, length = vec[:, -1], np.sqrt(12 * val[-1])  # a uniform strip of length L has variance L^2/12
+    shifts = np.linspace(-0.1, 0.1, 2 * steps + 1) * length
+    cands = np.repeat(np.asarray(theta, float)[None], len(shifts), axis=0)
+    cands[:, k:k + 3] += shifts[:, None] * axis[None, :]
+    cands = np.clip(cands, lo, hi)
+    f = make_objective(problem, "robust").values(cands, np.asarray(pts), s2)
+    return cands[int(np.argmin(f))]
+
+
+def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: float, rounds: int = 2) -> np.ndarray:
     """Paper 1's robust objective over the region, at 16, 4 and 1 sigma (the first wide enough to
     pull a template shifted along its ridge back, where the ridge fades out); at each sigma a few
     rounds, the feet recomputed from scratch between rounds."""
@@ -212,9 +240,11 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
     integ = problem.spec.integrality()
     pts = jnp.asarray(points, float)
     for s in (16 * sigma, 4 * sigma, sigma):
+        if s == 4 * sigma:
+            theta = _slide(problem, theta, pts, s * s, lo, hi)
         for _ in range(rounds):
             obj.uv = problem.feet(jnp.asarray(theta, float), pts)
-            new, _ = polish(obj, theta, pts, s * s, lo, hi, integ, maxiter=60)
+            new, _ = polish(obj, theta, pts, s * s, lo, hi, integ, maxiter=50)
             moved = np.max(np.abs(new - theta) / np.where(hi > lo, hi - lo, 1.0))
             theta = new
             if moved < 1e-7:
@@ -251,8 +281,14 @@ def fit_template(problem: FitProblem, cloud, cfg):
     theta = run["theta"]
     sigma = sigma_for_noise(eps)
     t_polish = time.perf_counter()
-    if cfg.metric == "data-to-model":
-        theta = polish_data_to_model(problem, theta, points, sigma)
+    # the search's candidate can be millimetres off in the shape (the model-to-data metric is
+    # flat across a widened, lowered ridge far from the data); paper 1's objective, which every
+    # unexplained ridge point costs, finds the basin, whichever metric gives the answer
+    theta = polish_data_to_model(problem, theta, points, sigma)
+    if cfg.metric == "model-to-data":
+        lo, hi = problem.spec.bounds()
+        theta, _ = polish(run["measure"]["surface"], theta, run["rows"], 0.0, lo, hi, problem.spec.integrality(),
+                          maxiter=60)
     d2m_s = time.perf_counter() - t_polish
     rows, n_t = run["rows"], run["n_template"]
     e_surface = float(run["measure"]["surface"].value(theta, rows))
@@ -270,7 +306,8 @@ def fit_template(problem: FitProblem, cloud, cfg):
         "search": {"stages": run["stages"], "pose_seeds": run["pose_seeds"],
                    "rule": "differential evolution on the model-to-data metric, coarse (70 template samples, "
                            "230 data points) then fine, then L-BFGS-B" +
-                           ("; then paper 1's robust objective at 16, 4 and 1 sigma" if cfg.metric == "data-to-model" else "")},
+                           "; then paper 1's robust objective at 16, 4 and 1 sigma" +
+                           ("; then L-BFGS-B on the model-to-data metric" if cfg.metric == "model-to-data" else "")},
         "noise": eps, "noise_source": eps_src, "sigma": sigma, "inlier_threshold": 2.5 * sigma,
         "value": e_surface if cfg.metric == "model-to-data" else
         float(make_objective(problem, "robust").value(theta, points, sigma ** 2)),

@@ -175,6 +175,8 @@ class Checker:
         types = [self.expr(i, env) for i in e.items]
         for node, t in zip(e.items[1:], types[1:]):
             a = types[0]
+            if t.kind == a.kind == "list" and t.n != a.n:
+                raise ModelError(f"the rows of a list must have one length: {a.n}, then {t.n}", node.span)
             if (t.kind, t.n) != (a.kind, a.n) or not _same_dim(t.dim, a.dim) or \
                     (a.kind == "list" and (t.elem is None) != (a.elem is None)):
                 raise ModelError(f"list items must have one type: {a.describe()}, then {t.describe()}", node.span)

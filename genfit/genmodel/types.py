@@ -21,7 +21,8 @@ class T:
         if self.kind == "scalar":
             return "an integer" if self.is_int else dim_name(self.dim)
         if self.kind == "vec":
-            return f"a vec{self.n}" + ("" if self.dim in (None, NONE) else f" of {dim_name(self.dim)}s")
+            unit = dim_name(self.dim).removeprefix("a ").removeprefix("an ")
+            return f"a vec{self.n}" + ("" if self.dim in (None, NONE) else f" of {unit}s")
         if self.kind == "box":
             return f"a {self.n}-d range"
         if self.kind == "list":
