@@ -1,11 +1,18 @@
-"""`make bench`: every benchmark in turn; each prints its table and writes JSON under results/."""
+"""`make bench`: every benchmark in turn, each in its own interpreter (their examples' generate.py
+modules share a name, and one benchmark's memory must not count towards the next's); each
+prints its table and writes JSON under results/."""
 from __future__ import annotations
 
-import runpy
+import subprocess
+import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-for name in ("objective_speed", "fit_row", "temple", "uncertainty", "export", "papercraft"):
-    print(f"== {name} ==")
-    runpy.run_path(str(HERE / f"{name}.py"), run_name="__main__")
+failed = []
+for name in ("objective_speed", "fit_row", "temple", "uncertainty", "export", "papercraft", "ridge"):
+    print(f"== {name} ==", flush=True)
+    if subprocess.run([sys.executable, str(HERE / f"{name}.py")]).returncode != 0:
+        failed.append(name)
+if failed:
+    sys.exit(f"benchmarks failed: {', '.join(failed)}")

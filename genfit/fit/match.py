@@ -158,7 +158,7 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
     t2 = time.perf_counter()
     best, best_j = pop[0], float("inf")
     for cand in distinct(pop, np.zeros(len(pop)), lo, hi, POLISHED):
-        theta, _ = polish(fine, cand, rows, 0.0, lo, hi, integ, maxiter=80)
+        theta, _ = polish(fine, cand, rows, 0.0, lo, hi, integ, maxiter=40)
         j = float(fine_search.value(theta, rows))  # chosen by the search's score: see `cover`
         if j < best_j:
             best, best_j = theta, j
@@ -195,22 +195,23 @@ class _WarmRobust:
             return jnp.sum(-jnp.expm1(-problem.sqdistance_warm(theta, points, uv) / s2)) + \
                 jnp.where(v > 0, n * (1 + v), 0.0)
         self._v = jax.jit(f)
-        self._g = jax.jit(jax.grad(f))
+        self._vg = jax.jit(jax.value_and_grad(f))
         self.uv = None
 
     def value(self, theta, points, s2, rho=0.0, size=0):
         return self._v(jnp.asarray(theta, float), points, self.uv, s2)
 
+    def values(self, thetas, points, s2, rho=0.0):
+        return np.array([float(self.value(t, points, s2)) for t in thetas])
+
     def value_and_grad(self, theta, points, s2, rho=0.0, size=0):
-        t = jnp.asarray(theta, float)
-        return self._v(t, points, self.uv, s2), self._g(t, points, self.uv, s2)
+        return self._vg(jnp.asarray(theta, float), points, self.uv, s2)
 
 
-def _slide(problem: FitProblem, theta, pts, s2: float, lo, hi, steps: int = 8):
+def _slide(problem: FitProblem, obj, theta, pts, s2: float, lo, hi, steps: int = 8):
     """The template moved along its longest axis by up to 10% of its length, in `steps` steps
     each way, keeping the best start for the polish. Along a ridge only its faded ends tell the
     position, and a wide sigma blurs them: a polish alone can stop a millimetre off."""
-    from genfit.fit.objective import make_objective
     k = 0
     for p in problem.spec.free:
         if p.type == "pose":
@@ -218,6 +219,7 @@ def _slide(problem: FitProblem, theta, pts, s2: float, lo, hi, steps: int = 8):
         k += p.size
     else:
         return theta
+    obj.uv = problem.feet(jnp.asarray(theta, float), pts)  # near enough for shifts of a few cells
     s, w = (np.asarray(a) for a in problem.template(jnp.asarray(theta, float), 200))
     c = np.sum(w[:, None] * s, 0) / np.sum(w)
     cov = np.einsum("n,ni,nj->ij", w, s - c, s - c) / np.sum(w)
@@ -227,11 +229,12 @@ def _slide(problem: FitProblem, theta, pts, s2: float, lo, hi, steps: int = 8):
     cands = np.repeat(np.asarray(theta, float)[None], len(shifts), axis=0)
     cands[:, k:k + 3] += shifts[:, None] * axis[None, :]
     cands = np.clip(cands, lo, hi)
-    f = make_objective(problem, "robust").values(cands, np.asarray(pts), s2)
+    f = obj.values(cands, pts, s2)
     return cands[int(np.argmin(f))]
 
 
-def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: float, rounds: int = 2) -> np.ndarray:
+def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: float,
+                         rounds: int = 2) -> tuple[np.ndarray, float]:
     """Paper 1's robust objective over the region, at 16, 4 and 1 sigma (the first wide enough to
     pull a template shifted along its ridge back, where the ridge fades out); at each sigma a few
     rounds, the feet recomputed from scratch between rounds."""
@@ -241,7 +244,7 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
     pts = jnp.asarray(points, float)
     for s in (16 * sigma, 4 * sigma, sigma):
         if s == 4 * sigma:
-            theta = _slide(problem, theta, pts, s * s, lo, hi)
+            theta = _slide(problem, obj, theta, pts, s * s, lo, hi)
         for _ in range(rounds):
             obj.uv = problem.feet(jnp.asarray(theta, float), pts)
             new, _ = polish(obj, theta, pts, s * s, lo, hi, integ, maxiter=50)
@@ -249,14 +252,15 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
             theta = new
             if moved < 1e-7:
                 break
-    return theta
+    obj.uv = problem.feet(jnp.asarray(theta, float), pts)
+    return theta, float(obj.value(theta, pts, sigma * sigma))
 
 
 def fit_template(problem: FitProblem, cloud, cfg):
     """One template matched to the region (the cloud, already cut to the region of interest)."""
     from genfit.cloud import estimate_noise
     from genfit.diagnostics import InputError, UsageError
-    from genfit.fit.objective import make_objective, sigma_for_noise
+    from genfit.fit.objective import sigma_for_noise
     from genfit.fit.run import _instance
     from genfit.fit.freeform import FORMULA
     from genfit.result import FitResult
@@ -284,7 +288,7 @@ def fit_template(problem: FitProblem, cloud, cfg):
     # the search's candidate can be millimetres off in the shape (the model-to-data metric is
     # flat across a widened, lowered ridge far from the data); paper 1's objective, which every
     # unexplained ridge point costs, finds the basin, whichever metric gives the answer
-    theta = polish_data_to_model(problem, theta, points, sigma)
+    theta, f_value = polish_data_to_model(problem, theta, points, sigma)
     if cfg.metric == "model-to-data":
         lo, hi = problem.spec.bounds()
         theta, _ = polish(run["measure"]["surface"], theta, run["rows"], 0.0, lo, hi, problem.spec.integrality(),
@@ -309,8 +313,7 @@ def fit_template(problem: FitProblem, cloud, cfg):
                            "; then paper 1's robust objective at 16, 4 and 1 sigma" +
                            ("; then L-BFGS-B on the model-to-data metric" if cfg.metric == "model-to-data" else "")},
         "noise": eps, "noise_source": eps_src, "sigma": sigma, "inlier_threshold": 2.5 * sigma,
-        "value": e_surface if cfg.metric == "model-to-data" else
-        float(make_objective(problem, "robust").value(theta, points, sigma ** 2)),
+        "value": e_surface if cfg.metric == "model-to-data" else f_value,
         "uncertainty": "standard errors from the robust data-to-model objective's curvature at the optimum "
                        "(fit.uncertainty), whichever metric was minimised",
     }
