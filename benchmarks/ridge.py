@@ -81,7 +81,7 @@ def evaluation_ms(part: Path, roi: Path, result: dict) -> dict:
             f(*a).block_until_ready()
             ts.append(time.perf_counter() - t0)
         return float(np.median(ts) * 1000)
-    return {"model_to_data_ms": med(m2d._value, theta, rows, mask),
+    return {"model_to_data_ms": med(m2d._value, theta, rows, mask, m2d.consts),
             "data_to_model_exact_ms": med(pb.sqdistance, theta, jnp.asarray(x)),
             "data_to_model_warm_ms": med(warm, theta, jnp.asarray(x), feet),
             "template_samples": 595, "data_points": int(len(x))}

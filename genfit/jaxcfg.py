@@ -19,7 +19,7 @@ if os.environ.get("GENFIT_NO_CACHE", "") not in ("1", "true", "yes"):
     try:
         CACHE_DIR.mkdir(parents=True, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", str(CACHE_DIR))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     except OSError:  # a read-only home: fit without the cache
         pass

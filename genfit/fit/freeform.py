@@ -45,11 +45,12 @@ class ModelToData:
     _value: object
     _grad: object
     _batch: object
-    kind: str = "model-to-data"
+    consts: object = None  # (penalty, cover): arguments, not constants of the program, so a
+    kind: str = "model-to-data"  # new region reuses the compiled program (persistent cache)
 
     def value(self, theta, points, s2=0.0, rho=0.0, size: int = 0):
         p, m = _pad(np.asarray(points, float))
-        return self._value(jnp.asarray(theta, float), p, m)
+        return self._value(jnp.asarray(theta, float), p, m, self.consts)
 
     def values(self, thetas, points, s2=0.0, rho=0.0):
         thetas = np.asarray(thetas, float)
@@ -58,12 +59,12 @@ class ModelToData:
         p, m = _pad(np.asarray(points, float))
         k = 16 * -(-len(thetas) // 16)
         batch = np.concatenate([thetas, np.repeat(thetas[:1], k - len(thetas), axis=0)])
-        return np.asarray(self._batch(batch, p, m))[:len(thetas)]
+        return np.asarray(self._batch(batch, p, m, self.consts))[:len(thetas)]
 
     def value_and_grad(self, theta, points, s2=0.0, rho=0.0, size: int = 0):
         p, m = _pad(np.asarray(points, float))
         t = jnp.asarray(theta, float)
-        return self._value(t, p, m), self._grad(t, p, m)
+        return self._value(t, p, m, self.consts), self._grad(t, p, m, self.consts)
 
 
 def data_surface(data: np.ndarray, k: int = 10) -> np.ndarray:
@@ -96,7 +97,10 @@ def make_model_to_data(problem: FitProblem, n_template: int, penalty: float, sur
         raise UsageError("this model cannot be sampled for the model-to-data metric", field="--metric")
     viol = problem.violation or (lambda theta: 0.0)
 
-    def e(theta, rows, mask):
+    use_cover = cover is not None
+
+    def e(theta, rows, mask, consts):
+        penalty, cap = consts[0], consts[1]
         s, w = problem.template(theta, n_template)
         # the nearest data point of each sample, chosen in float32 (coordinates are relative to
         # the region, so 1e-7 relative is nanometres) and taken by a one-hot product: on XLA CPU
@@ -116,26 +120,27 @@ def make_model_to_data(problem: FitProblem, n_template: int, penalty: float, sur
         else:
             dmin = jnp.sqrt(jnp.sum(off * off, 1) + 1e-30)
         val = jnp.sum(w * dmin) / jnp.maximum(jnp.sum(w), 1e-30)
-        if cover is not None:
+        if use_cover:
             back = jnp.sqrt(jnp.maximum(jnp.min(jnp.where(w[:, None] > 0, d2, jnp.inf), axis=0), 0.0))
-            back = jnp.where(mask, jnp.minimum(back, cover), 0.0)
+            back = jnp.where(mask, jnp.minimum(back, cap), 0.0)
             val = val + jnp.sum(back) / jnp.sum(mask)
         v = viol(theta)
         return val + jnp.where(v > 0, penalty * (1.0 + v / penalty), 0.0)
 
-    batch = jax.jit(lambda thetas, data, mask: jax.lax.map(lambda t: e(t, data, mask), thetas))
-    return ModelToData(n_template, jax.jit(e), jax.jit(jax.grad(e)), batch)
+    batch = jax.jit(lambda thetas, data, mask, c: jax.lax.map(lambda t: e(t, data, mask, c), thetas))
+    return ModelToData(n_template, jax.jit(e), jax.jit(jax.grad(e)), batch,
+                       jnp.asarray([penalty, cover if use_cover else 0.0], float))
 
 
 def time_one(obj: ModelToData, theta, data, reps: int = 20) -> float:
     """Median time of one evaluation at full density (ms), for the record."""
     p, m = _pad(np.asarray(data, float))
     t = jnp.asarray(theta, float)
-    obj._value(t, p, m).block_until_ready()
+    obj._value(t, p, m, obj.consts).block_until_ready()
     times = []
     for _ in range(reps):
         a = time.perf_counter()
-        obj._value(t, p, m).block_until_ready()
+        obj._value(t, p, m, obj.consts).block_until_ready()
         times.append(time.perf_counter() - a)
     return float(np.median(times) * 1000)
 

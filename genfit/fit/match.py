@@ -21,7 +21,7 @@ from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
 COARSE_TEMPLATE, COARSE_DATA = 70, 230   # paper 2's sparse case
-SEED_GENS = 80                           # generations of the search around each pose seed
+SEED_GENS = 60                           # generations of the search around each pose seed
 POLISHED = 2                             # distinct candidates polished on the model-to-data metric
 
 
@@ -101,7 +101,7 @@ def _seeded_population(seeds, n_pop, lo, hi, integ, rng, feasible) -> np.ndarray
 
 
 def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Generator,
-                      n_template: int = TEMPLATE_SAMPLES, popsize: int = 15, coarse_gens: int = 120,
+                      n_template: int = TEMPLATE_SAMPLES, popsize: int = 15, coarse_gens: int = 100,
                       fine_gens: int = 0, say=None, surface: bool = True) -> dict:
     """Global search coarse to fine, then polish; returns theta, e and the figures of each stage."""
     lo, hi = problem.spec.bounds()
@@ -189,23 +189,31 @@ class _WarmRobust:
     def __init__(self, problem: FitProblem):
         viol = problem.violation or (lambda theta: 0.0)
 
-        def f(theta, points, uv, s2):
+        def f(theta, points, uv, s2, w):
             v = viol(theta)
-            n = points.shape[0]
-            return jnp.sum(-jnp.expm1(-problem.sqdistance_warm(theta, points, uv) / s2)) + \
-                jnp.where(v > 0, n * (1 + v), 0.0)
+            return jnp.sum(w * -jnp.expm1(-problem.sqdistance_warm(theta, points, uv) / s2)) + \
+                jnp.where(v > 0, jnp.sum(w) * (1 + v), 0.0)
         self._v = jax.jit(f)
         self._vg = jax.jit(jax.value_and_grad(f))
         self.uv = None
+        self.w = None
+
+    def pad(self, points: np.ndarray):
+        """Points padded to a multiple of 128 (zero weight), so regions of similar size share
+        compiled programs; returns the padded points."""
+        from genfit.fit.freeform import _pad
+        p, mask = _pad(np.asarray(points, float))
+        self.w = jnp.asarray(mask, float)
+        return jnp.asarray(p)
 
     def value(self, theta, points, s2, rho=0.0, size=0):
-        return self._v(jnp.asarray(theta, float), points, self.uv, s2)
+        return self._v(jnp.asarray(theta, float), points, self.uv, s2, self.w)
 
     def values(self, thetas, points, s2, rho=0.0):
         return np.array([float(self.value(t, points, s2)) for t in thetas])
 
     def value_and_grad(self, theta, points, s2, rho=0.0, size=0):
-        return self._vg(jnp.asarray(theta, float), points, self.uv, s2)
+        return self._vg(jnp.asarray(theta, float), points, self.uv, s2, self.w)
 
 
 def _slide(problem: FitProblem, obj, theta, pts, s2: float, lo, hi, steps: int = 8):
@@ -233,6 +241,32 @@ def _slide(problem: FitProblem, obj, theta, pts, s2: float, lo, hi, steps: int =
     return cands[int(np.argmin(f))]
 
 
+def warm_errors(problem: FitProblem, theta, points: np.ndarray, sigma: float):
+    """(distances (n,), standard errors (dim,)) at the optimum, with the closest-point search
+    started at the feet found once (fit.uncertainty's sandwich on that Jacobian): the exact
+    kernel's tessellation search under jacfwd cost ~3 s of a ~10 s fit."""
+    from genfit.fit.freeform import _pad
+    from genfit.fit.uncertainty import CUT, sandwich_errors
+    n = len(points)
+    P = jnp.asarray(_pad(np.asarray(points, float))[0])
+    t = jnp.asarray(theta, float)
+    uv = problem.feet(t, P)
+
+    def dist(th):
+        return jnp.sqrt(jnp.maximum(problem.sqdistance_warm(th, P, uv), 1e-30))
+    d = np.asarray(jax.jit(dist)(t))[:n]
+    lo, hi = problem.spec.bounds()
+    free = ~problem.spec.integrality() & (hi > lo)
+    se = np.zeros(len(theta))
+    keep = d < CUT * sigma
+    if int(keep.sum()) <= int(free.sum()):
+        se[free] = np.inf
+        return d, se
+    J = np.asarray(jax.jit(jax.jacfwd(dist))(t))[:n][keep][:, free]
+    se[free] = sandwich_errors(J, d[keep], sigma)
+    return d, se
+
+
 def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: float,
                          rounds: int = 2) -> tuple[np.ndarray, float]:
     """Paper 1's robust objective over the region, at 16, 4 and 1 sigma (the first wide enough to
@@ -241,7 +275,7 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
     obj = _WarmRobust(problem)
     lo, hi = problem.spec.bounds()
     integ = problem.spec.integrality()
-    pts = jnp.asarray(points, float)
+    pts = obj.pad(points)
     for s in (16 * sigma, 4 * sigma, sigma):
         if s == 4 * sigma:
             theta = _slide(problem, obj, theta, pts, s * s, lo, hi)
@@ -297,7 +331,8 @@ def fit_template(problem: FitProblem, cloud, cfg):
     rows, n_t = run["rows"], run["n_template"]
     e_surface = float(run["measure"]["surface"].value(theta, rows))
     e_points = float(run["measure"]["points"].value(theta, rows))
-    inst, _ = _instance(problem, theta, points, eps, sigma, 0)
+    d, se = warm_errors(problem, theta, points, sigma)
+    inst, _ = _instance(problem, theta, points, eps, sigma, 0, d=d, se=se)
     objective = {
         "type": cfg.metric,
         "formula": METRICS[cfg.metric],

@@ -173,12 +173,14 @@ def chance_inliers(problem: FitProblem, theta, points: np.ndarray, t: float) -> 
     return len(points) / vol * 2 * t * area
 
 
-def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx: int) -> tuple[Instance, np.ndarray]:
+def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx: int,
+              d=None, se=None) -> tuple[Instance, np.ndarray]:
+    """d, se: the points' distances and the standard errors, when the caller has them."""
     spec = problem.spec
     lo, hi = spec.bounds()
-    d = np.asarray(problem.distance(theta, points))
+    d = np.asarray(problem.distance(theta, points)) if d is None else d
     inl = d < INLIER_SIGMAS * sigma
-    se = standard_errors(problem, theta, points, sigma, spec.integrality(), lo, hi)
+    se = standard_errors(problem, theta, points, sigma, spec.integrality(), lo, hi) if se is None else se
     names = spec.free
     stderr, k = {}, 0
     for p in names:

@@ -26,7 +26,7 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     dim = len(theta)
     out = np.zeros(dim)
     free = ~integrality & (hi > lo)
-    d_all = np.asarray(problem.distance(theta, points))
+    d_all = _rows(lambda q: problem.distance(theta, q), points)
     keep = d_all < CUT * sigma
     near, d = points[keep], d_all[keep]
     k = int(free.sum())
@@ -34,7 +34,16 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
         out[free] = np.inf
         return out
     jac = jax.jit(jax.jacfwd(problem.distance, argnums=0))
-    J = np.vstack([np.asarray(jac(theta, near[i:i + 20000])) for i in range(0, len(near), 20000)])[:, free]
+    J = np.vstack([_rows(lambda q: jac(theta, q), near[i:i + 20000])
+                   for i in range(0, len(near), 20000)])[:, free]
+    out[free] = sandwich_errors(J, d, sigma)
+    return out
+
+
+def sandwich_errors(J: np.ndarray, d: np.ndarray, sigma: float) -> np.ndarray:
+    """stderr of the free parameters from the Jacobian J (n, k) of the distances d (n,) of the
+    points within CUT sigma (see the module doc); inf where the data do not determine them."""
+    k = J.shape[1]
     s2 = sigma * sigma
     e = np.exp(-d * d / s2)
     psi = 2 * d / s2 * e                      # rho'(d)
@@ -50,12 +59,19 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
         if cov is not None:
             cov = cov * s2_ls
     if cov is None:
-        out[free] = np.inf
-        return out
+        return np.full(k, np.inf)
     se = np.sqrt(np.maximum(np.diag(cov), 0))
     se[~np.isfinite(np.diag(cov))] = np.inf
-    out[free] = se
-    return out
+    return se
+
+
+def _rows(f, pts: np.ndarray, step: int = 256) -> np.ndarray:
+    """f over the rows of pts, padded to a multiple of `step` (repeating the first), so clouds and
+    regions of similar size share one compiled program; the padding's rows are dropped."""
+    n = len(pts)
+    m = step * -(-n // step)
+    padded = np.concatenate([pts, np.repeat(pts[:1], m - n, axis=0)]) if m > n else pts
+    return np.asarray(f(padded))[:n]
 
 
 def _sandwich(H, B):
