@@ -210,24 +210,22 @@ def test_model_to_data_metric_with_selected_points(ridge_case, tmp_path):
     assert res["objective"]["model_to_data"]["evaluation_ms"] < 20
 
 
-def test_region_of_interest_errors(ridge_case, tmp_path):
+@pytest.mark.parametrize("name,text,wants", [
+    ("empty.txt", "# nothing selected\n", ["empty.txt", "the selection is empty"]),
+    ("far.txt", "3\n999999999\n", ["beyond the cloud's"]),
+    ("junk.txt", "12\nseven\n", ["junk.txt", "line 2"]),
+    ("few.txt", "1\n2\n3\n", ["the region of interest holds 3 points"]),
+])
+def test_bad_selections_are_reported(ridge_case, tmp_path, name, text, wants):
     d, _ = ridge_case
-    empty = tmp_path / "empty.txt"
-    empty.write_text("# nothing selected\n")
-    r = run_cli("fit", "stdlib:ridge", d / "part.ply", "--roi-points", empty, "-o", tmp_path / "o")
-    assert r.returncode == 1 and "empty.txt" in r.stderr and "the selection is empty" in r.stderr, r.stderr
-    far = tmp_path / "far.txt"
-    far.write_text("3\n999999999\n")
-    r = run_cli("fit", "stdlib:ridge", d / "part.ply", "--roi-points", far, "-o", tmp_path / "o")
-    assert r.returncode == 1 and "beyond the cloud's" in r.stderr, r.stderr
-    junk = tmp_path / "junk.txt"
-    junk.write_text("12\nseven\n")
-    r = run_cli("fit", "stdlib:ridge", d / "part.ply", "--roi-points", junk, "-o", tmp_path / "o")
-    assert r.returncode == 1 and "junk.txt" in r.stderr and "line 2" in r.stderr, r.stderr
-    few = tmp_path / "few.txt"
-    few.write_text("1\n2\n3\n")
-    r = run_cli("fit", "stdlib:ridge", d / "part.ply", "--roi-points", few, "-o", tmp_path / "o")
-    assert r.returncode == 1 and "the region of interest holds 3 points" in r.stderr, r.stderr
+    (tmp_path / name).write_text(text)
+    r = run_cli("fit", "stdlib:ridge", d / "part.ply", "--roi-points", tmp_path / name, "-o", tmp_path / "o")
+    assert r.returncode == 1 and all(w in r.stderr for w in wants), r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "o" / "result.json").exists()
+
+
+def test_model_to_data_needs_a_sampled_shape(ridge_case, tmp_path):
+    d, _ = ridge_case
     r = run_cli("fit", "stdlib:cylinder", d / "part.ply", "--metric", "model-to-data", "-o", tmp_path / "o")
     assert r.returncode == 1 and "cannot be sampled yet" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr

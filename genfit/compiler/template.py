@@ -40,9 +40,6 @@ def model_samples(parts, n: int, origin):
     pts, wts = [], []
     for q in parts:
         loc, w = local_samples(q.kind, q.p, k)
-        R = q.R
-        world = jnp.stack([loc[:, 0] * R[k_, 0] + loc[:, 1] * R[k_, 1] + loc[:, 2] * R[k_, 2]
-                           for k_ in range(3)], axis=1) + (q.t - origin)
-        pts.append(world)
+        pts.append(loc @ jnp.asarray(q.R).T + (q.t - origin))
         wts.append(w if q.mask is True else jnp.where(q.mask, w, 0.0))
     return jnp.concatenate(pts), jnp.concatenate(wts)

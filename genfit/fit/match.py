@@ -2,8 +2,8 @@
 
 Coarse to fine, as paper 2 proposes: differential evolution on sparse subsamples of template and
 data (70 and 230 points, paper 2's sparse case) with a quarter of the population started from
-the principal-axes alignments of template and region (`pose_seeds`), then at full density, then
-a gradient polish of the model-to-data metric (fit.freeform). With the data-to-model metric (the
+the principal-axes alignments of template and region (`pose_seeds`) and a small search around
+each; the best rescored at full density and polished on the model-to-data metric (fit.freeform). With the data-to-model metric (the
 default), the result is polished once more on the robust objective of paper 1 with exact
 point-to-patch distances: the data's point spacing no longer enters, and the standard errors come
 from that objective's curvature (fit.uncertainty), whichever metric was chosen.
@@ -25,18 +25,23 @@ SEED_GENS = 60                           # generations of the search around each
 POLISHED = 2                             # distinct candidates polished on the model-to-data metric
 
 
-def _around(problem: FitProblem, seed, lo, hi, dpos: float, drot: float):
-    """Bounds around a seed's pose (the pose parameter's position +- dpos, rotation vector +-
-    drot), every other parameter over its own bounds."""
-    blo, bhi = lo.copy(), hi.copy()
-    k = 0
-    for p in problem.spec.free:
+def pose_offset(spec) -> int | None:
+    """Where the model's one free `pose` parameter starts in theta (None: none, or several)."""
+    k, found = 0, []
+    for p in spec.free:
         if p.type == "pose":
-            blo[k:k + 3] = np.maximum(lo[k:k + 3], seed[k:k + 3] - dpos)
-            bhi[k:k + 3] = np.minimum(hi[k:k + 3], seed[k:k + 3] + dpos)
-            blo[k + 3:k + 6] = np.maximum(lo[k + 3:k + 6], seed[k + 3:k + 6] - drot)
-            bhi[k + 3:k + 6] = np.minimum(hi[k + 3:k + 6], seed[k + 3:k + 6] + drot)
+            found.append(k)
         k += p.size
+    return found[0] if len(found) == 1 else None
+
+
+def _around(k: int, seed, lo, hi, dpos: float, drot: float):
+    """Bounds around a seed's pose (theta[k:k+6]: position +- dpos, rotation vector +- drot),
+    every other parameter over its own bounds."""
+    blo, bhi = lo.copy(), hi.copy()
+    for a, b, half in ((k, k + 3, dpos), (k + 3, k + 6, drot)):
+        blo[a:b] = np.maximum(lo[a:b], seed[a:b] - half)
+        bhi[a:b] = np.minimum(hi[a:b], seed[a:b] + half)
     return blo, bhi
 
 
@@ -47,17 +52,11 @@ def pose_seeds(problem: FitProblem, data: np.ndarray) -> list[np.ndarray]:
     centroid on the data's. A classic start for rigid registration; the search refines them."""
     from scipy.spatial.transform import Rotation
 
-    spec = problem.spec
-    poses = [p for p in spec.free if p.type == "pose"]
-    if len(poses) != 1:
+    k = pose_offset(problem.spec)
+    if k is None:
         return []
-    lo, hi = spec.bounds()
+    lo, hi = problem.spec.bounds()
     base = (lo + hi) / 2
-    k = 0
-    for p in spec.free:
-        if p is poses[0]:
-            break
-        k += p.size
     origin = np.asarray(problem.origin)
     base[k:k + 6] = np.r_[origin, 0.0, 0.0, 0.0]  # identity pose: samples in the template's own frame
     s, w = (np.asarray(a) for a in jax.jit(lambda t: problem.template(t, 400))(base))
@@ -102,8 +101,9 @@ def _seeded_population(seeds, n_pop, lo, hi, integ, rng, feasible) -> np.ndarray
 
 def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Generator,
                       n_template: int = TEMPLATE_SAMPLES, popsize: int = 15, coarse_gens: int = 100,
-                      fine_gens: int = 0, say=None, surface: bool = True) -> dict:
-    """Global search coarse to fine, then polish; returns theta, e and the figures of each stage."""
+                      say=None) -> dict:
+    """Global search on sparse subsamples, candidates rescored and polished at full density;
+    returns theta, e and the figures of each stage."""
     lo, hi = problem.spec.bounds()
     integ = problem.spec.integrality()
     diag = float(np.linalg.norm(data.max(0) - data.min(0)))
@@ -116,9 +116,9 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
     def cap(n_data, n_t):
         s_d = spacing * np.sqrt(len(rows) / n_data)
         return 2.0 * max(s_d, s_d * np.sqrt(n_data / n_t))
-    coarse = make_model_to_data(problem, n_coarse, diag, surface, cover=cap(len(sub), n_coarse))
-    fine_search = make_model_to_data(problem, n_template, diag, surface, cover=cap(len(rows), n_template))
-    fine = make_model_to_data(problem, n_template, diag, surface)
+    coarse = make_model_to_data(problem, n_coarse, diag, cover=cap(len(sub), n_coarse))
+    fine_search = make_model_to_data(problem, n_template, diag, cover=cap(len(rows), n_template))
+    fine = make_model_to_data(problem, n_template, diag)
     points_only = make_model_to_data(problem, n_template, diag, False)
     feasible = None
     if problem.violation is not None and problem.meta.get("n_requires"):
@@ -135,7 +135,7 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
     # within 20 deg, the shape anywhere; a wide search alone can settle on a flattened template
     pools = [pop]
     for sd in seeds:
-        blo, bhi = _around(problem, sd, lo, hi, 0.15 * diag, 0.35)
+        blo, bhi = _around(pose_offset(problem.spec), sd, lo, hi, 0.15 * diag, 0.35)
         start = _feasible_init(n_pop // 2, blo, np.where(bhi > blo, bhi - blo, 1.0), integ, rng, feasible)
         start[0] = np.clip(sd, blo, bhi)
         p_s, _ = anneal_search(coarse, sub, blo, bhi, integ, [1.0], rng, popsize=popsize // 2,
@@ -148,13 +148,6 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
                    "searches": len(pools), "score": float(np.min(score)), "seconds": time.perf_counter() - t0})
     if say:
         say(f"model-to-data, coarse: score {np.min(score) * 1000:.3f} mm")
-    t1 = time.perf_counter()
-    # the fine stage starts from the best of all coarse searches, rescored at full density
-    if fine_gens > 0:
-        pop, en = anneal_search(fine_search, rows, lo, hi, integ, [1.0], rng, popsize=popsize, gens_per_stage=fine_gens,
-                                init=pop)
-        stages.append({"stage": "fine", "template_samples": fine.n_template, "data_points": len(data),
-                       "score": float(en[0]), "seconds": time.perf_counter() - t1})
     t2 = time.perf_counter()
     best, best_j = pop[0], float("inf")
     for cand in distinct(pop, np.zeros(len(pop)), lo, hi, POLISHED):
@@ -168,11 +161,9 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
         say(f"model-to-data, polished: e = {best_e * 1000:.4f} mm")
     n_s = int(jax.eval_shape(lambda t: problem.template(t, n_template)[1], best).shape[0])
     return {"theta": best, "e": best_e, "pose_seeds": len(seeds), "stages": stages, "rows": rows,
-            "measure": {"surface": fine if surface else make_model_to_data(problem, n_template, diag, True),
-                        "points": points_only},
+            "measure": {"surface": fine, "points": points_only},
             "search_s": t2 - t0, "polish_s": time.perf_counter() - t2, "n_template": n_s,
             "n_data": int(len(data)), "evaluation_ms": time_one(fine, best, rows)}
-
 
 
 def has_freeform(problem: FitProblem) -> bool:
@@ -220,12 +211,8 @@ def _slide(problem: FitProblem, obj, theta, pts, s2: float, lo, hi, steps: int =
     """The template moved along its longest axis by up to 10% of its length, in `steps` steps
     each way, keeping the best start for the polish. Along a ridge only its faded ends tell the
     position, and a wide sigma blurs them: a polish alone can stop a millimetre off."""
-    k = 0
-    for p in problem.spec.free:
-        if p.type == "pose":
-            break
-        k += p.size
-    else:
+    k = pose_offset(problem.spec)
+    if k is None:
         return theta
     obj.uv = problem.feet(jnp.asarray(theta, float), pts)  # near enough for shifts of a few cells
     s, w = (np.asarray(a) for a in problem.template(jnp.asarray(theta, float), 200))
@@ -292,10 +279,9 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
 
 def fit_template(problem: FitProblem, cloud, cfg):
     """One template matched to the region (the cloud, already cut to the region of interest)."""
-    from genfit.cloud import estimate_noise
     from genfit.diagnostics import InputError, UsageError
     from genfit.fit.objective import sigma_for_noise
-    from genfit.fit.run import _instance
+    from genfit.fit.run import INLIER_SIGMAS, _instance, noise_level
     from genfit.fit.freeform import FORMULA
     from genfit.result import FitResult
 
@@ -310,10 +296,7 @@ def fit_template(problem: FitProblem, cloud, cfg):
     if len(points) < max(10, problem.spec.dim + 1):
         raise InputError(f"the region of interest holds {len(points)} points: too few to fit "
                          f"{problem.spec.dim} parameters", file=cloud.path)
-    if cfg.noise is not None:
-        eps, eps_src = float(cfg.noise), cfg.noise_source or "given (--noise)"
-    else:
-        eps, eps_src = estimate_noise(points, rng), "estimated (median thickness of 16-point neighbourhoods)"
+    eps, eps_src = noise_level(points, cfg, rng)
     say = cfg.progress
     run = fit_model_to_data(problem, points, rng, n_template=cfg.template_samples, say=say)
     theta = run["theta"]
@@ -344,10 +327,10 @@ def fit_template(problem: FitProblem, cloud, cfg):
                           "evaluation_ms": run["evaluation_ms"]},
         "search": {"stages": run["stages"], "pose_seeds": run["pose_seeds"],
                    "rule": "differential evolution on the model-to-data metric, coarse (70 template samples, "
-                           "230 data points) then fine, then L-BFGS-B" +
+                           "230 data points), the best rescored at full density and polished by L-BFGS-B" +
                            "; then paper 1's robust objective at 16, 4 and 1 sigma" +
                            ("; then L-BFGS-B on the model-to-data metric" if cfg.metric == "model-to-data" else "")},
-        "noise": eps, "noise_source": eps_src, "sigma": sigma, "inlier_threshold": 2.5 * sigma,
+        "noise": eps, "noise_source": eps_src, "sigma": sigma, "inlier_threshold": INLIER_SIGMAS * sigma,
         "value": e_surface if cfg.metric == "model-to-data" else f_value,
         "uncertainty": "standard errors from the robust data-to-model objective's curvature at the optimum "
                        "(fit.uncertainty), whichever metric was minimised",

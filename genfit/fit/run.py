@@ -199,6 +199,17 @@ def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx:
     return inst, inl
 
 
+def noise_level(points: np.ndarray, cfg: FitConfig, rng) -> tuple[float, str]:
+    """The noise level eps (m) and where it came from: --noise, or estimated from the cloud."""
+    if cfg.noise is not None:
+        return float(cfg.noise), cfg.noise_source or "given (--noise)"
+    eps = estimate_noise(points, rng)
+    if eps > 0:
+        return eps, "estimated (median thickness of 16-point neighbourhoods)"
+    return (1e-3 * float(np.linalg.norm(points.max(0) - points.min(0))),
+            "fallback (0.1% of the scan diagonal): the cloud has no measurable thickness")
+
+
 def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     """Fit `problem` to `cloud`: one instance, N instances, or 'auto' (extract, discount, repeat).
     Freeform templates (B-spline patches, a pose) and the model-to-data metric go to fit.match."""
@@ -211,13 +222,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     if len(points) < max(10, problem.spec.dim + 1):
         raise InputError(f"only {len(points)} points: too few to fit {problem.spec.dim} parameters",
                          file=cloud.path)
-    if cfg.noise is not None:
-        eps, eps_src = float(cfg.noise), cfg.noise_source or "given (--noise)"
-    else:
-        eps, eps_src = estimate_noise(points, rng), "estimated (median thickness of 16-point neighbourhoods)"
-        if not eps > 0:
-            eps = 1e-3 * float(np.linalg.norm(points.max(0) - points.min(0)))
-            eps_src = "fallback (0.1% of the scan diagonal): the cloud has no measurable thickness"
+    eps, eps_src = noise_level(points, cfg, rng)
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
     remaining = points
     instances, runs, stop, planes_out = [], [], None, []
