@@ -175,7 +175,8 @@ def sample(model: str = typer.Argument(...),
 
 @app.command()
 def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
-                                         help="one or more models (.gm files or stdlib:NAME), then the cloud "
+                                         help="one or more models (.gm files, stdlib:NAME, or a mesh file "
+                                              "(STL/OBJ/PLY/OFF) as a rigid template), then the cloud "
                                               "(PLY, PCD, XYZ/PTS/CSV, LAS/LAZ or E57)"),
         outdir: Path = typer.Option(Path("out"), "-o", help="output folder"),
         set_: List[str] = typer.Option([], "--set", help="fix NAME=VALUE"),
@@ -201,7 +202,10 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
                                                  help="the region of interest: a file of point indices (one per "
                                                       "line, or .npy) or of the selected points"),
         template_samples: int = typer.Option(595, "--template-samples",
-                                             help="model-to-data: samples on the template (paper 2: 595)")):
+                                             help="model-to-data: samples on the template (paper 2: 595)"),
+        mesh_unit: str = typer.Option("1mm", "--mesh-unit",
+                                      help="a mesh file given as the model: the unit of its coordinates "
+                                           "(STL has none; default 1mm)")):
     """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step. With several models,
     each is fitted and they are ranked (result.json `ranking`); the winner's fit is written."""
     def body():
@@ -212,7 +216,7 @@ def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
         fmts = [f for f in parse_formats(formats) if not (no_step and f == "step")]
         fit_command(args[:-1], args[-1], outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
                     fmts, _settings, _roi, _parse_values, exclude, up, metric=metric, roi_points=roi_points,
-                    template_samples=template_samples)
+                    template_samples=template_samples, mesh_unit=mesh_unit)
     _run(body)
 
 

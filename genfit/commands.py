@@ -26,7 +26,7 @@ RANKING_RULE = ("score = F + (k/2) ln N: BIC with the robust objective F (all N 
 
 def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
                 as_json, formats, settings_fn, roi_fn, values_fn, exclude=(), up=None, metric="data-to-model",
-                roi_points=None, template_samples=595) -> None:
+                roi_points=None, template_samples=595, mesh_unit="1mm") -> None:
     """Fit one model, or several (model selection: each fitted, ranked by RANKING_RULE, the winner's
     result written with `ranking`)."""
     import math
@@ -68,7 +68,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
                          hint="leave --instances out, or fit the winner again with --instances")
     from genfit.frame import parse_up
     up_v = parse_up(up)
-    programs = [load_model(m) for m in models]
+    programs = [load_model(m, _unit_text(mesh_unit)) for m in models]
     given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
     cloud, selection = read_region(cloud_path, region, roi_points)
@@ -129,6 +129,19 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
     else:
         _summary(result, outdir, [p.name for p in written])
+
+
+def _unit_text(value: str) -> str:
+    """--mesh-unit (e.g. 1mm, 0.0254m, 1 in metres as 1m) checked and written as a .gm length."""
+    from genfit.genmodel.units import parse_quantity
+    try:
+        v, dim = parse_quantity(value.strip())
+    except (ValueError, KeyError):
+        raise UsageError(f"'{value}' is not a length", field="--mesh-unit", hint="e.g. 1mm, 1cm, 1m") from None
+    from genfit.genmodel.units import LENGTH
+    if dim != LENGTH or not v > 0:
+        raise UsageError(f"'{value}' is not a positive length", field="--mesh-unit", hint="e.g. 1mm, 1cm, 1m")
+    return f"{v * 1000:.9f} mm"
 
 
 def read_region(cloud_path, region, roi_points):

@@ -126,9 +126,41 @@ def _no_recursive_calls(m: ir.Model, models: dict[str, ir.Model], stack=()) -> N
             _no_recursive_calls(models[c.func], models, stack + (m.name,))
 
 
-def load_model(ref: str) -> ir.Program:
-    """Load a model by path or 'stdlib:NAME'. The file's first model is the main one."""
-    file, text = _source(ref)
+MESH_MODEL = """# A rigid template: the triangles of {name}, fitted by their pose alone (paper 1's isometric case).
+model RigidPart {{
+    doc   "Rigid template {name}: its position and orientation in the scan"
+    class RigidPart
+
+    param place : pose in scan.box    # where the file's origin lies, and the rotation vector
+
+    part body = place * mesh(file: "{file}", unit: {unit})
+}}
+"""
+
+
+def mesh_model_text(path: str, unit: str = "1 mm") -> str:
+    """The .gm text of a rigid template made from a mesh file (STL/OBJ/PLY/OFF): `genfit fit
+    part.stl scan.ply` fits the part's 6-DoF pose."""
+    p = Path(path)
+    if '"' in str(p) or "\n" in str(p):
+        raise InputError("a mesh file name cannot hold quotes or line breaks", file=path)
+    return MESH_MODEL.format(name=p.name, file=str(p.resolve()), unit=unit)
+
+
+def is_mesh_file(ref: str) -> bool:
+    from genfit.compiler.mesh import MESH_SUFFIXES
+    return not ref.startswith("stdlib:") and Path(ref).suffix.lower() in MESH_SUFFIXES
+
+
+def load_model(ref: str, mesh_unit: str = "1 mm") -> ir.Program:
+    """Load a model by path or 'stdlib:NAME', or a mesh file as a rigid template (mesh_unit: the
+    unit of its coordinates). The file's first model is the main one."""
+    if is_mesh_file(ref):
+        if not Path(ref).is_file():
+            raise InputError("no such mesh file", file=ref)
+        file, text = ref, mesh_model_text(ref, mesh_unit)
+    else:
+        file, text = _source(ref)
     loader = _Loader()
     unit = loader.load(ref, file, text, ())
     if not unit.models:

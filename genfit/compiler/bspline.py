@@ -118,19 +118,17 @@ def newton_uv(net, q, u, v, du: int, dv: int, steps: int):
     net, q = jax.lax.stop_gradient(net), jax.lax.stop_gradient(q)
     nu, nv = net.shape[0], net.shape[1]
     hu, hv = 2.0 / (GRID_PER_SPAN * (nu - du)), 2.0 / (GRID_PER_SPAN * (nv - dv))
-    best_u, best_v, best_d = u, v, None
-    for k in range(steps + 1):
+
+    def step(_, c):
+        # one loop body, traced and compiled once (unrolled, the steps made every program that
+        # measures to a patch several times larger: slower to trace, lower and load from cache)
+        u, v, best_u, best_v, best_d = c
         S, Su, Sv = surface(net, u, v, du, dv)
         r = S - q
         d2 = jnp.sum(r * r, 1)
-        if best_d is None:
-            best_d = d2
-        else:
-            better = d2 < best_d
-            best_u, best_v = jnp.where(better, u, best_u), jnp.where(better, v, best_v)
-            best_d = jnp.minimum(d2, best_d)
-        if k == steps:
-            break
+        better = d2 < best_d
+        best_u, best_v = jnp.where(better, u, best_u), jnp.where(better, v, best_v)
+        best_d = jnp.minimum(d2, best_d)
         a, b, c = jnp.sum(Su * Su, 1), jnp.sum(Su * Sv, 1), jnp.sum(Sv * Sv, 1)
         gu_, gv_ = jnp.sum(Su * r, 1), jnp.sum(Sv * r, 1)
         lam = 1e-9 * (a + c) + _EPS
@@ -144,6 +142,11 @@ def newton_uv(net, q, u, v, du: int, dv: int, steps: int):
         su, sv = jnp.where(out_u, 0.0, su), jnp.where(out_v, 0.0, sv)
         u = jnp.clip(u + jnp.clip(su, -hu, hu), 0.0, 1.0)
         v = jnp.clip(v + jnp.clip(sv, -hv, hv), 0.0, 1.0)
+        return u, v, best_u, best_v, best_d
+
+    # steps + 1 evaluations: the start and each step's result (the last step's move is unused)
+    init = (u, v, u, v, jnp.full(q.shape[:1], jnp.inf, dtype=q.dtype))
+    _, _, best_u, best_v, _ = jax.lax.fori_loop(0, steps + 1, step, init)
     return jax.lax.stop_gradient(best_u), jax.lax.stop_gradient(best_v)
 
 

@@ -68,12 +68,37 @@ def bspline_face(primitive: dict):
     return bd.Face(BRepBuilderAPI_MakeFace(surf, 1e-9).Face())
 
 
+def mesh_shell(primitive: dict):
+    """A rigid mesh template as a sewn shell of planar triangular faces, placed where it was fitted
+    (a solid when the mesh is closed)."""
+    import build123d as bd
+    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakePolygon, BRepBuilderAPI_MakeFace, BRepBuilderAPI_Sewing
+    from OCP.gp import gp_Pnt
+
+    from genfit.compiler import mesh
+    kind, R, t, _ = from_json(primitive)
+    md = mesh.get(kind)
+    world = md.vertices @ R.T + t
+    sew = BRepBuilderAPI_Sewing(1e-9 + 1e-7 * md.diag)
+    for f in md.faces:
+        a, b, c = (gp_Pnt(*(float(x) for x in world[i])) for i in f)
+        poly = BRepBuilderAPI_MakePolygon(a, b, c, True)
+        if poly.IsDone():
+            face = BRepBuilderAPI_MakeFace(poly.Wire(), True)
+            if face.IsDone():
+                sew.Add(face.Face())
+    sew.Perform()
+    return bd.Shape.cast(sew.SewedShape())
+
+
 def part_shape(primitive: dict, plane_size: float = 2.0):
     """One part's build123d shape, placed in the cloud's coordinates."""
     import build123d as bd
 
     if primitive.get("type") == "bspline":
         return bspline_face(primitive)
+    if primitive.get("type") == "mesh":
+        return mesh_shell(primitive)
     kind, R, t, p = from_json(primitive)
     v = dict(zip(LAYOUT[kind], np.asarray(p, float).tolist()))
     shape = _local_shape(kind, v, plane_size)

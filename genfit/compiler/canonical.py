@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from genfit.compiler import mesh
 from genfit.compiler.bspline import is_bspline, kind_name, knots, parse_kind
 from genfit.compiler.sdf import LAYOUT
 
@@ -23,6 +24,11 @@ def to_json(kind: str, R, t, p) -> dict:
         net = p.reshape(nu, nv, 3) @ R.T + t
         return {"type": "bspline", "udegree": du, "vdegree": dv, "uknots": _l(knots(nu, du)),
                 "vknots": _l(knots(nv, dv)), "control_points": [[_l(pt) for pt in row] for row in net]}
+    if mesh.is_mesh(kind):
+        md = mesh.get(kind)  # the file's own coordinates (x unit) placed by rotation, translation
+        return {"type": "mesh", "file": md.path, "sha256": md.sha256, "unit": md.unit,
+                "rotation": [_l(row) for row in R], "translation": _l(t - R @ md.center),
+                "triangles": int(len(md.faces)), "area": md.area}
     x, z = R[:, 0], R[:, 2]
     v = dict(zip(LAYOUT[kind], p.tolist()))
     if kind == "plane":
@@ -82,6 +88,12 @@ def from_json(d: dict) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
                 raise ValueError(f"only clamped uniform knots of degree 1 .. {n - 1} are supported ({key})")
         t = net.reshape(-1, 3).mean(0)
         return kind_name(du, dv, nu, nv), np.eye(3), t, (net - t).reshape(-1)
+    if k == "mesh":
+        kind = mesh.load(d["file"], float(d["unit"]))
+        if d.get("sha256") and mesh.get(kind).sha256 != d["sha256"]:
+            raise ValueError(f"{d['file']} has changed since the fit (sha256 differs)")
+        R = np.asarray(d["rotation"], float)
+        return kind, R, np.asarray(d["translation"], float) + R @ mesh.get(kind).center, np.zeros(0)
     if k == "plane":
         return k, _frame_from_z(d["normal"]), np.asarray(d["point"], float), np.zeros(0)
     if k == "rectangle":

@@ -163,6 +163,8 @@ class Evaluator:
         f = e.func
         if f in PRIMITIVES or f in TRANSFORMS:
             kw = self.bind(e, [(n, d) for n, _, d in (PRIMITIVES.get(f) or TRANSFORMS[f])], env)
+            if f == "mesh":
+                return make_mesh(kw, self.program.file, e)
             return make_primitive(f, kw) if f in PRIMITIVES else make_transform(f, kw)
         if f in self.program.models:
             return self.model_call(e, env)
@@ -339,6 +341,26 @@ def make_bspline(kw) -> list[PartInst]:
     du, dv = min(int(kw.get("udegree", 3)), nu - 1), min(int(kw.get("vdegree", 3)), nv - 1)
     t = jnp.mean(net.reshape(-1, 3), axis=0)
     return [PartInst(kind_name(du, dv, nu, nv), jnp.eye(3), t, (net - t).reshape(-1), True)]
+
+
+def make_mesh(kw, model_file: str, e: ir.Call) -> list[PartInst]:
+    """A rigid mesh (compiler.mesh), its path relative to the model's file; the frame at the
+    vertices' centroid. A file that cannot serve is reported at the call."""
+    from pathlib import Path
+
+    from genfit.compiler import mesh
+    from genfit.diagnostics import InputError
+    path = Path(str(kw["file"])).expanduser()
+    if not path.is_absolute() and model_file and not model_file.startswith("stdlib:"):
+        path = Path(model_file).resolve().parent / path
+    unit = float(kw["unit"])
+    if not unit > 0:
+        raise ModelError(f"a mesh's unit must be a positive length, not {unit} m", e.span)
+    try:
+        kind = mesh.load(str(path), unit)
+    except InputError as err:
+        raise ModelError(f"mesh file {path}: {err.message}", e.span, hint=getattr(err, "hint", None)) from None
+    return [PartInst(kind, jnp.eye(3), jnp.asarray(mesh.get(kind).center, float), jnp.zeros(0), True)]
 
 
 def make_primitive(kind: str, kw) -> list[PartInst]:

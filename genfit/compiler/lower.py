@@ -14,7 +14,8 @@ from genfit.compiler.evaluate import Box, Evaluator, PartArray, PartInst, Transf
 from genfit.jaxcfg import jax, jnp
 from genfit.compiler.sample import sample_parts
 from genfit.compiler.template import model_samples
-from genfit.compiler.sdf import area as area_of, kernel
+from genfit.compiler import mesh
+from genfit.compiler.sdf import area as area_of, feet as sdf_feet, has_feet, kernel, warm_kernel
 from genfit.diagnostics import ModelError, UsageError
 from genfit.genmodel import ir
 from genfit.genmodel.units import TYPE_SIZE
@@ -158,8 +159,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
                 out[p.name] = Transform(frames.rot_vec(v[3:]), v[:3])
         return out
 
-    def resolve(theta) -> list[PartInst]:
-        return ev.model_parts(values(theta))
+    resolve = _traced_once(lambda theta: ev.model_parts(values(theta)))
 
     def part_sq(theta, points):
         parts = resolve(theta)
@@ -181,18 +181,19 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         return jnp.min(jnp.stack(rows), axis=0)
 
     def feet(theta, points):
-        """(n_patches, n, 2) foot parameters (u, v) of the points on each B-spline patch."""
-        out = [bspline.feet(q.kind)(q.p, to_local(points, q.t - origin, q.R)) for q in resolve(theta)
-               if is_bspline(q.kind)]
-        return jnp.stack(out) if out else jnp.zeros((0, points.shape[0], 2))
+        """The closest-point searches' results for the points, one array per part that has one
+        (sdf.has_feet): (n, 2) foot parameters on a B-spline patch, (n, K) candidate triangles
+        of a mesh."""
+        return [sdf_feet(q.kind)(q.p, to_local(points, q.t - origin, q.R)) for q in resolve(theta)
+                if has_feet(q.kind)]
 
     def sqdistance_warm(theta, points, uv):
-        """sqdistance with the patches' closest-point searches started at uv (see feet)."""
+        """sqdistance with the parts' closest-point searches started at uv (see feet)."""
         rows, k = [], 0
         for q in resolve(theta):
             loc = to_local(points, q.t - origin, q.R)
-            if is_bspline(q.kind):
-                d2 = bspline.kernel_warm(q.kind)(q.p, loc, uv[k])
+            if has_feet(q.kind):
+                d2 = warm_kernel(q.kind)(q.p, loc, uv[k])
                 k += 1
             else:
                 d2 = kernel(q.kind)(q.p, loc)
@@ -258,16 +259,40 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     labels = [q.label for q in at_mid]
     _check_finite_structure(labels, program)
     _check_patches(at_mid, program)
+    _check_mesh_scale(at_mid, scan, program)
     return FitProblem(
         model=program.main.name, source_ref=source_ref, spec=spec, scan=scan, origin=tuple(float(v) for v in origin),
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
         part_sqdistance=jax.jit(part_sq), part_labels=labels, violation=jax.jit(violation),
         part_frames=jax.jit(part_frames), area=jax.jit(area), template=template,
         feet=jax.jit(feet), sqdistance_warm=sqdistance_warm,
-        meta={"freeform": any(is_bspline(q.kind) for q in resolve(mid)), "doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
+        meta={"freeform": any(has_feet(q.kind) for q in at_mid), "doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
               "plane_size": plane_size,
               "meta": {m.key: _meta_value(ev, m) for m in program.main.meta}},
     )
+
+
+def _traced_once(model_parts):
+    """theta -> [PartInst], as one jitted program: the evaluator walks the model's expressions once
+    per process, and every kernel that needs the parts (template, feet, warm distances, part
+    distances; their gradients and batches) reuses that trace instead of walking them again, and
+    an eager call is one program instead of dozens of tiny ones. (A freeform fit traced the ridge's
+    63 control points 18 times, ~2 s of a 12 s fit.) The parts' static fields (kind, label, class,
+    an always-active mask) are recorded at that trace."""
+    static: list[tuple] = []
+
+    def arrays(theta):
+        parts = model_parts(theta)
+        static[:] = [(q.kind, q.label, q.cls, q.mask is True) for q in parts]
+        return [(jnp.asarray(q.R, float), jnp.asarray(q.t, float), jnp.asarray(q.p, float),
+                 jnp.asarray(True if q.mask is True else q.mask)) for q in parts]
+    jitted = jax.jit(arrays)
+
+    def resolve(theta) -> list[PartInst]:
+        out = jitted(jnp.asarray(theta, float))
+        return [PartInst(kind, R, t, p, True if always else mask, label, cls)
+                for (kind, label, cls, always), (R, t, p, mask) in zip(static, out)]
+    return resolve
 
 
 def to_local(points, t, R):
@@ -324,6 +349,23 @@ def _check_patches(parts: list[PartInst], program: ir.Program) -> None:
             raise ModelError(f"B-spline patch '{q.label}' is degenerate at the middle of the bounds: its control "
                              "net spans no area (its points lie on one line or one point)", program.main.span,
                              hint="check the net's expressions; every row needs points apart from the others")
+
+
+def _check_mesh_scale(parts: list[PartInst], scan: ScanInfo | None, program: ir.Program) -> None:
+    """A rigid mesh far larger or smaller than the scan is a unit mistake (an STL in mm read as
+    m, or the reverse): say so instead of searching for it."""
+    if scan is None or not scan.diag > 0:
+        return
+    for q in parts:
+        if mesh.is_mesh(q.kind):
+            md = mesh.get(q.kind)
+            ratio = md.diag / scan.diag
+            if ratio > 20 or ratio < 1e-3:
+                raise ModelError(
+                    f"the mesh {md.path} is {md.diag:.4g} m across at unit {md.unit:g} m, the scan "
+                    f"{scan.diag:.4g} m: {ratio:.3g} times its size", None, file=program.file,
+                    hint="set the mesh's unit (mesh(file: ..., unit: 1 mm), or --mesh-unit for a mesh file "
+                         "given as the model)")
 
 
 def _check_finite_structure(labels: list[str], program: ir.Program) -> None:

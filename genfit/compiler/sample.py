@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from genfit.compiler import bspline
+from genfit.compiler import bspline, mesh
 from genfit.compiler.sdf import LAYOUT
 
 
@@ -98,10 +98,11 @@ def sample_parts(parts: list[dict], n: int, rng: np.random.Generator, plane_size
     """parts: resolved parts (kind, R, t, p). Returns points (n, 3) and unit normals (n, 3)."""
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    vals = [None if bspline.is_bspline(q["kind"]) else dict(zip(LAYOUT[q["kind"]], np.asarray(q["p"], float).tolist()))
-            for q in parts]
-    areas = np.array([bspline.area_np(q["kind"], q["p"]) if v is None else _area(q["kind"], v, plane_size)
-                      for q, v in zip(parts, vals)])
+    free = [bspline.is_bspline(q["kind"]) or mesh.is_mesh(q["kind"]) for q in parts]
+    vals = [None if f else dict(zip(LAYOUT[q["kind"]], np.asarray(q["p"], float).tolist()))
+            for q, f in zip(parts, free)]
+    areas = np.array([(mesh.area_np(q["kind"]) if mesh.is_mesh(q["kind"]) else bspline.area_np(q["kind"], q["p"]))
+                      if v is None else _area(q["kind"], v, plane_size) for q, v in zip(parts, vals)])
     if not np.isfinite(areas).all() or areas.sum() <= 0:
         raise ValueError("the model has no surface area at these parameters")
     counts = rng.multinomial(n, areas / areas.sum())
@@ -109,8 +110,12 @@ def sample_parts(parts: list[dict], n: int, rng: np.random.Generator, plane_size
     for q, v, m in zip(parts, vals, counts):
         if m == 0:
             continue
-        lp, ln = bspline.sample(q["kind"], np.asarray(q["p"], float), int(m), rng) if v is None else \
-            _local(q["kind"], v, int(m), rng, plane_size)
+        if mesh.is_mesh(q["kind"]):
+            lp, ln = mesh.sample(q["kind"], int(m), rng)
+        elif v is None:
+            lp, ln = bspline.sample(q["kind"], np.asarray(q["p"], float), int(m), rng)
+        else:
+            lp, ln = _local(q["kind"], v, int(m), rng, plane_size)
         R, t = np.asarray(q["R"], float), np.asarray(q["t"], float)
         pts.append(lp @ R.T + t)
         nrms.append(ln @ R.T)

@@ -6,7 +6,7 @@ squares keeps the objective smooth where the distance is zero.
 """
 from __future__ import annotations
 
-from genfit.compiler import bspline
+from genfit.compiler import bspline, mesh
 from genfit.jaxcfg import jnp
 
 LAYOUT = {
@@ -107,9 +107,34 @@ AREAS = {
 
 
 def kernel(kind: str):
-    """The squared-distance kernel of a kind, B-spline patches (`bspline[du,dv,nu,nv]`) included."""
-    return bspline.kernel(kind) if bspline.is_bspline(kind) else KERNELS[kind]
+    """The squared-distance kernel of a kind, B-spline patches (`bspline[du,dv,nu,nv]`) and rigid
+    meshes (`mesh[...]`) included."""
+    if bspline.is_bspline(kind):
+        return bspline.kernel(kind)
+    if mesh.is_mesh(kind):
+        return mesh.kernel(kind)
+    return KERNELS[kind]
 
 
 def area(kind: str):
-    return bspline.area_fn(kind) if bspline.is_bspline(kind) else AREAS[kind]
+    if bspline.is_bspline(kind):
+        return bspline.area_fn(kind)
+    if mesh.is_mesh(kind):
+        return mesh.area_fn(kind)
+    return AREAS[kind]
+
+
+def has_feet(kind: str) -> bool:
+    """Kinds whose distance starts from a search that a fit warm-starts (see warm_kernel)."""
+    return bspline.is_bspline(kind) or mesh.is_mesh(kind)
+
+
+def feet(kind: str):
+    """(p, q) -> the closest-point search's result for q: (n, 2) patch parameters, or (n, K)
+    candidate triangles."""
+    return bspline.feet(kind) if bspline.is_bspline(kind) else mesh.feet(kind)
+
+
+def warm_kernel(kind: str):
+    """(p, q, feet) -> squared distances, the search started from `feet`."""
+    return bspline.kernel_warm(kind) if bspline.is_bspline(kind) else mesh.kernel_warm(kind)

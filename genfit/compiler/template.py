@@ -11,17 +11,19 @@ import math
 
 import numpy as np
 
-from genfit.compiler import bspline
+from genfit.compiler import bspline, mesh
 from genfit.diagnostics import ModelError
 from genfit.jaxcfg import jnp
 
-SAMPLED_KINDS = ("B-spline patches (bspline)", "rectangle")
+SAMPLED_KINDS = ("B-spline patches (bspline)", "meshes (mesh)", "rectangle")
 
 
 def local_samples(kind: str, p, n: int):
     """(points (m, 3) in the part's frame, area weights (m,)) for about n samples."""
     if bspline.is_bspline(kind):
         return bspline.template_samples(kind, p, n)
+    if mesh.is_mesh(kind):
+        return mesh.template_samples(kind, n)
     if kind == "rectangle":
         m = max(2, int(math.ceil(math.sqrt(n))))
         g = (np.arange(m) + 0.5) / m - 0.5

@@ -18,7 +18,9 @@ NEAR_THRESHOLDS = 5  # points within 5 inlier thresholds of a part count towards
 def _inside(kind: str, q: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Points (local frame) on the negative side: inside the solid, below a plane, behind a
     B-spline patch (against its normal Su x Sv at the closest point)."""
-    from genfit.compiler import bspline
+    from genfit.compiler import bspline, mesh
+    if mesh.is_mesh(kind):
+        return mesh.inside(kind, q)
     if bspline.is_bspline(kind):
         from genfit.jaxcfg import jnp
         du, dv, nu, nv = bspline.parse_kind(kind)

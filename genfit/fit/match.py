@@ -11,6 +11,7 @@ from that objective's curvature (fit.uncertainty), whichever metric was chosen.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -22,6 +23,9 @@ from genfit.problem import FitProblem
 
 COARSE_TEMPLATE, COARSE_DATA = 70, 230   # paper 2's sparse case
 SEED_GENS = 60                           # generations of the search around each pose seed
+THREADS = 2                              # the searches and polishes run side by side
+MATCH_POINTS = 2000                      # the model-to-data stages' data (paper 2's regions: ~1150)
+POLISH_POINTS = 10000                    # the robust polish's; the errors and inliers use every point
 POLISHED = 2                             # distinct candidates polished on the model-to-data metric
 
 
@@ -129,18 +133,25 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
     seeds = pose_seeds(problem, data)
     n_pop = max(popsize * len(lo), 20)
     init = _seeded_population(seeds, n_pop, lo, hi, integ, rng, feasible)
-    pop, en = anneal_search(coarse, sub, lo, hi, integ, [1.0], rng, popsize=popsize, gens_per_stage=coarse_gens,
-                            init=init)
-    # and one small search around each seed: position within 15% of the region's size, rotation
-    # within 20 deg, the shape anywhere; a wide search alone can settle on a flattened template
-    pools = [pop]
+    # the wide search and one small search around each seed: position within 15% of the region's
+    # size, rotation within 20 deg, the shape anywhere (a wide search alone can settle on a
+    # flattened template). They are independent: two threads share them (XLA releases the GIL
+    # while it evaluates a generation), each with its own generator drawn here, so the result
+    # does not depend on the scheduling.
+    jobs = [(lo, hi, init, popsize, coarse_gens)]
     for sd in seeds:
         blo, bhi = _around(pose_offset(problem.spec), sd, lo, hi, 0.15 * diag, 0.35)
         start = _feasible_init(n_pop // 2, blo, np.where(bhi > blo, bhi - blo, 1.0), integ, rng, feasible)
         start[0] = np.clip(sd, blo, bhi)
-        p_s, _ = anneal_search(coarse, sub, blo, bhi, integ, [1.0], rng, popsize=popsize // 2,
-                               gens_per_stage=SEED_GENS, init=start)
-        pools.append(p_s)
+        jobs.append((blo, bhi, start, popsize // 2, SEED_GENS))
+    gens = [np.random.default_rng(int(rng.integers(2**63))) for _ in jobs]
+
+    def search(job, g):
+        blo, bhi, start, ps, n_gens = job
+        return anneal_search(coarse, sub, blo, bhi, integ, [1.0], g, popsize=ps, gens_per_stage=n_gens,
+                             init=start)[0]
+    with ThreadPoolExecutor(max_workers=THREADS) as ex:
+        pools = list(ex.map(search, jobs, gens))
     pool = np.concatenate(pools)
     score = fine_search.values(pool, rows)
     pop = pool[np.argsort(score)[:n_pop]]
@@ -150,11 +161,14 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
         say(f"model-to-data, coarse: score {np.min(score) * 1000:.3f} mm")
     t2 = time.perf_counter()
     best, best_j = pop[0], float("inf")
-    for cand in distinct(pop, np.zeros(len(pop)), lo, hi, POLISHED):
+
+    def polished(cand):
         theta, _ = polish(fine, cand, rows, 0.0, lo, hi, integ, maxiter=40)
-        j = float(fine_search.value(theta, rows))  # chosen by the search's score: see `cover`
-        if j < best_j:
-            best, best_j = theta, j
+        return theta, float(fine_search.value(theta, rows))  # chosen by the search's score: see `cover`
+    with ThreadPoolExecutor(max_workers=THREADS) as ex:
+        for theta, j in ex.map(polished, distinct(pop, np.zeros(len(pop)), lo, hi, POLISHED)):
+            if j < best_j:
+                best, best_j = theta, j
     best_e = float(fine.value(best, rows))
     stages.append({"stage": "polish", "e": best_e, "score": best_j, "seconds": time.perf_counter() - t2})
     if say:
@@ -277,6 +291,13 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
     return theta, float(obj.value(theta, pts, sigma * sigma))
 
 
+def _subset(points: np.ndarray, n: int, rng) -> np.ndarray:
+    """At most n of the points, drawn at random (all of them, in order, when there are fewer)."""
+    if len(points) <= n:
+        return points
+    return points[np.sort(rng.choice(len(points), n, replace=False))]
+
+
 def fit_template(problem: FitProblem, cloud, cfg):
     """One template matched to the region (the cloud, already cut to the region of interest)."""
     from genfit.diagnostics import InputError, UsageError
@@ -298,14 +319,17 @@ def fit_template(problem: FitProblem, cloud, cfg):
                          f"{problem.spec.dim} parameters", file=cloud.path)
     eps, eps_src = noise_level(points, cfg, rng)
     say = cfg.progress
-    run = fit_model_to_data(problem, points, rng, n_template=cfg.template_samples, say=say)
+    # a whole scan (a rigid mesh's) is matched on random subsets: the brute-force nearest points
+    # of the model-to-data metric cost samples x points per evaluation
+    match = _subset(points, MATCH_POINTS, rng)
+    run = fit_model_to_data(problem, match, rng, n_template=cfg.template_samples, say=say)
     theta = run["theta"]
     sigma = sigma_for_noise(eps)
     t_polish = time.perf_counter()
     # the search's candidate can be millimetres off in the shape (the model-to-data metric is
     # flat across a widened, lowered ridge far from the data); paper 1's objective, which every
     # unexplained ridge point costs, finds the basin, whichever metric gives the answer
-    theta, f_value = polish_data_to_model(problem, theta, points, sigma)
+    theta, f_value = polish_data_to_model(problem, theta, _subset(points, POLISH_POINTS, rng), sigma)
     if cfg.metric == "model-to-data":
         lo, hi = problem.spec.bounds()
         theta, _ = polish(run["measure"]["surface"], theta, run["rows"], 0.0, lo, hi, problem.spec.integrality(),
@@ -323,7 +347,7 @@ def fit_template(problem: FitProblem, cloud, cfg):
                           "meaning": "mean distance from the template's area-weighted samples to the region: "
                                      "e_points to the nearest data point (paper 2's e), e_surface to that "
                                      "point's tangent plane (10 neighbours)",
-                          "template_samples": n_t, "data_points": int(len(points)),
+                          "template_samples": n_t, "data_points": run["n_data"],
                           "evaluation_ms": run["evaluation_ms"]},
         "search": {"stages": run["stages"], "pose_seeds": run["pose_seeds"],
                    "rule": "differential evolution on the model-to-data metric, coarse (70 template samples, "

@@ -1,7 +1,8 @@
 """Signatures of the language's built-in shapes, transforms and functions.
 
 Argument types: "len" (a length), "angle", "real", "point" (vec3 length), "size2"/"size3"
-(vec2/vec3 lengths), "dir" (a vec3 of any dimension, normalised where used), "bool".
+(vec2/vec3 lengths), "dir" (a vec3 of any dimension, normalised where used), "bool", "file" (a
+string: a path relative to the model's .gm file).
 Defaults are SI values; REQUIRED marks an argument without one.
 """
 from __future__ import annotations
@@ -28,6 +29,8 @@ PRIMITIVES: dict[str, tuple[tuple[str, str, object], ...]] = {
               ("minor", "len", REQUIRED)),
     # tensor-product B-spline patch on clamped uniform knots; net: rows (u) of points (v)
     "bspline": (("net", "net", REQUIRED), ("udegree", "int", 3), ("vdegree", "int", 3)),
+    # a rigid triangle mesh from a file (STL/OBJ/PLY/OFF), its coordinates in `unit`s
+    "mesh": (("file", "file", REQUIRED), ("unit", "len", 1e-3)),
 }
 
 TRANSFORMS: dict[str, tuple[tuple[str, str, object], ...]] = {

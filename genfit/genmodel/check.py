@@ -27,7 +27,7 @@ def _arg_type(spec: str) -> T:
     return {"len": T("scalar", 1, LENGTH), "angle": T("scalar", 1, ANGLE),
             "real": T("scalar", 1, NONE), "point": T("vec", 3, LENGTH),
             "size2": T("vec", 2, LENGTH), "size3": T("vec", 3, LENGTH),
-            "dir": T("vec", 3, None), "bool": BOOL}[spec]
+            "dir": T("vec", 3, None), "bool": BOOL, "file": T("str")}[spec]
 
 
 def _suggest(name: str, options) -> str | None:
