@@ -19,9 +19,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-from _common import write_result  # noqa: E402
+from _common import load_example, write_result  # noqa: E402
 
 
 def pose_error(R, t, truth) -> tuple[float, float]:
@@ -60,10 +59,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
     a = ap.parse_args(argv)
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("mesh_pose_generate", ROOT / "examples" / "mesh_pose" / "generate.py")
-    gen = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(gen)
+    gen = load_example("mesh_pose")
     try:
         import open3d  # noqa: F401
         have_o3d = True

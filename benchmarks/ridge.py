@@ -23,9 +23,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-from _common import write_result  # noqa: E402
+from _common import load_example, write_result  # noqa: E402
 
 TOL = {"w_mm": 0.05, "h_mm": 0.05, "position_mm": 0.1, "rotation_deg": 0.2}
 
@@ -91,10 +90,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
     a = ap.parse_args(argv)
-    import importlib.util  # examples/temple has a generate.py too: load this one under its own name
-    spec = importlib.util.spec_from_file_location("ridge_generate", ROOT / "examples" / "ridge" / "generate.py")
-    generate = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(generate)
+    generate = load_example("ridge")
     rows, sparse_rows = [], []
     evals = None
     with tempfile.TemporaryDirectory() as tmp:

@@ -68,7 +68,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
                          hint="leave --instances out, or fit the winner again with --instances")
     from genfit.frame import parse_up
     up_v = parse_up(up)
-    programs = [load_model(m, _unit_text(mesh_unit)) for m in models]
+    programs = [load_model(m, _mesh_unit(mesh_unit)) for m in models]
     given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
     cloud, selection = read_region(cloud_path, region, roi_points)
@@ -131,8 +131,8 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         _summary(result, outdir, [p.name for p in written])
 
 
-def _unit_text(value: str) -> str:
-    """--mesh-unit (e.g. 1mm, 0.0254m, 1 in metres as 1m) checked and written as a .gm length."""
+def _mesh_unit(value: str) -> float:
+    """--mesh-unit (e.g. 1mm, 2.54cm, 1m) checked, in metres."""
     from genfit.genmodel.units import parse_quantity
     try:
         v, dim = parse_quantity(value.strip())
@@ -141,7 +141,7 @@ def _unit_text(value: str) -> str:
     from genfit.genmodel.units import LENGTH
     if dim != LENGTH or not v > 0:
         raise UsageError(f"'{value}' is not a positive length", field="--mesh-unit", hint="e.g. 1mm, 1cm, 1m")
-    return f"{v * 1000:.9f} mm"
+    return v
 
 
 def read_region(cloud_path, region, roi_points):

@@ -138,13 +138,13 @@ model RigidPart {{
 """
 
 
-def mesh_model_text(path: str, unit: str = "1 mm") -> str:
-    """The .gm text of a rigid template made from a mesh file (STL/OBJ/PLY/OFF): `genfit fit
-    part.stl scan.ply` fits the part's 6-DoF pose."""
-    p = Path(path)
-    if '"' in str(p) or "\n" in str(p):
-        raise InputError("a mesh file name cannot hold quotes or line breaks", file=path)
-    return MESH_MODEL.format(name=p.name, file=str(p.resolve()), unit=unit)
+def mesh_model_text(path: str, unit: float = 1e-3) -> str:
+    """The .gm text of a rigid template made from a mesh file (STL/OBJ/PLY/OFF), its coordinates
+    in `unit` metres: `genfit fit part.stl scan.ply` fits the part's 6-DoF pose."""
+    p = Path(path).resolve()
+    if any(c in str(p) for c in '"\\\n'):
+        raise InputError("a mesh file's path cannot hold quotes, backslashes or line breaks", file=path)
+    return MESH_MODEL.format(name=p.name, file=str(p), unit=f"{unit * 1000:.9f} mm")
 
 
 def is_mesh_file(ref: str) -> bool:
@@ -152,12 +152,12 @@ def is_mesh_file(ref: str) -> bool:
     return not ref.startswith("stdlib:") and Path(ref).suffix.lower() in MESH_SUFFIXES
 
 
-def load_model(ref: str, mesh_unit: str = "1 mm") -> ir.Program:
+def load_model(ref: str, mesh_unit: float = 1e-3) -> ir.Program:
     """Load a model by path or 'stdlib:NAME', or a mesh file as a rigid template (mesh_unit: the
-    unit of its coordinates). The file's first model is the main one."""
+    unit of its coordinates, m). The file's first model is the main one."""
     if is_mesh_file(ref):
-        if not Path(ref).is_file():
-            raise InputError("no such mesh file", file=ref)
+        from genfit.compiler import mesh
+        mesh.load(ref, mesh_unit)  # a file that cannot serve is reported as itself, read once
         file, text = ref, mesh_model_text(ref, mesh_unit)
     else:
         file, text = _source(ref)

@@ -1,7 +1,6 @@
 """Freeform features (paper 2): B-spline patches, the pose type, stdlib:ridge, model-to-data
 matching from random poses, regions of interest, sensitivity plots, STEP B-spline faces."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,21 +9,11 @@ from scipy.spatial.transform import Rotation
 
 from genfit.compiler import bspline as B
 from genfit.jaxcfg import jnp
-from tests.conftest import run_cli
-
-ROOT = Path(__file__).resolve().parents[1]
+from tests.conftest import load_example, run_cli
 
 
-def _load_example():
-    """examples/ridge/generate.py under its own name (examples/temple has a generate.py too)."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("ridge_generate", ROOT / "examples" / "ridge" / "generate.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
-
-ridge_example = _load_example()
+ridge_example = load_example("ridge")
 
 
 def _net(rng, nu, nv, wave=0.15):

@@ -8,23 +8,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from tests.conftest import run_cli
+from tests.conftest import load_example, run_cli
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _generate():
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("mesh_pose_generate", ROOT / "examples" / "mesh_pose" / "generate.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 @pytest.fixture(scope="module")
 def case(tmp_path_factory):
     d = tmp_path_factory.mktemp("mesh_pose")
-    _generate().main(["--mesh", str(d / "bracket.stl"), "-o", str(d / "scan.ply"), "--truth", str(d / "truth.json"),
+    load_example("mesh_pose").main(["--mesh", str(d / "bracket.stl"), "-o", str(d / "scan.ply"), "--truth", str(d / "truth.json"),
                       "--seed", "2"])
     return d, json.loads((d / "truth.json").read_text())
 

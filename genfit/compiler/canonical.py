@@ -90,10 +90,11 @@ def from_json(d: dict) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
         return kind_name(du, dv, nu, nv), np.eye(3), t, (net - t).reshape(-1)
     if k == "mesh":
         kind = mesh.load(d["file"], float(d["unit"]))
-        if d.get("sha256") and mesh.get(kind).sha256 != d["sha256"]:
+        md = mesh.get(kind)
+        if d.get("sha256") and md.sha256 != d["sha256"]:
             raise ValueError(f"{d['file']} has changed since the fit (sha256 differs)")
         R = np.asarray(d["rotation"], float)
-        return kind, R, np.asarray(d["translation"], float) + R @ mesh.get(kind).center, np.zeros(0)
+        return kind, R, np.asarray(d["translation"], float) + R @ md.center, np.zeros(0)
     if k == "plane":
         return k, _frame_from_z(d["normal"]), np.asarray(d["point"], float), np.zeros(0)
     if k == "rectangle":

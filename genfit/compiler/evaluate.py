@@ -359,7 +359,7 @@ def make_mesh(kw, model_file: str, e: ir.Call) -> list[PartInst]:
     try:
         kind = mesh.load(str(path), unit)
     except InputError as err:
-        raise ModelError(f"mesh file {path}: {err.message}", e.span, hint=getattr(err, "hint", None)) from None
+        raise ModelError(f"mesh file {path}: {err.message}", e.span, hint=err.hint) from None
     return [PartInst(kind, jnp.eye(3), jnp.asarray(mesh.get(kind).center, float), jnp.zeros(0), True)]
 
 

@@ -60,14 +60,7 @@ def is_mesh(kind: str) -> bool:
     return kind.startswith("mesh[")
 
 
-def _unit_text(unit: float) -> str:
-    return f"{unit:.9g}"
-
-
-def read_triangles(path: str) -> tuple[np.ndarray, np.ndarray, str]:
-    """(vertices (nv, 3), faces (nf, 3), sha256) of a mesh file, or InputError naming it."""
-    import trimesh
-
+def _read_bytes(path: str) -> bytes:
     from genfit.diagnostics import InputError
     p = Path(path)
     if not p.is_file():
@@ -75,6 +68,15 @@ def read_triangles(path: str) -> tuple[np.ndarray, np.ndarray, str]:
     data = p.read_bytes()
     if not data:
         raise InputError("the mesh file is empty", file=path)
+    return data
+
+
+def read_triangles(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices (nv, 3), faces (nf, 3)) of a mesh file, or InputError naming it."""
+    import trimesh
+
+    from genfit.diagnostics import InputError
+    p = Path(path)
     try:
         m = trimesh.load(str(p), force="mesh", process=False)
     except Exception as e:  # trimesh raises many kinds on malformed files
@@ -88,18 +90,19 @@ def read_triangles(path: str) -> tuple[np.ndarray, np.ndarray, str]:
         raise InputError("the mesh has vertices that are not finite numbers (NaN or inf)", file=path)
     if faces.min() < 0 or faces.max() >= len(verts):
         raise InputError("the mesh's faces refer to vertices it does not have", file=path)
-    return verts, faces, hashlib.sha256(data).hexdigest()
+    return verts, faces
 
 
 def load(path: str, unit: float) -> str:
-    """Read (once per file content and unit) and register a mesh; returns its kind."""
+    """Read (parsed once per file content and unit) and register a mesh; returns its kind."""
     from scipy.spatial import cKDTree
 
     from genfit.diagnostics import InputError
-    verts, faces, digest = read_triangles(path)
-    kind = f"mesh[{digest[:16]}@{_unit_text(unit)}]"
+    digest = hashlib.sha256(_read_bytes(path)).hexdigest()
+    kind = f"mesh[{digest[:16]}@{unit:.9g}]"
     if kind in _REGISTRY:
         return kind
+    verts, faces = read_triangles(path)
     v = verts * unit
     center = v.mean(0)
     v = v - center
@@ -177,15 +180,19 @@ def _tri_sq(q, A, B, C):
     return jnp.where(inside, plane, edges)
 
 
+def _candidate_sq(tri, q, cand):
+    """(n, K) squared distances from q (n, 3) to its candidate triangles cand (n, K) of tri."""
+    T = jnp.asarray(tri)[cand]  # (n, K, 3, 3)
+    return _tri_sq(q[:, None, :], T[:, :, 0], T[:, :, 1], T[:, :, 2])
+
+
 @lru_cache(maxsize=64)
 def kernel_warm(kind: str):
     """(p, q, cand (n, K)) -> squared distances to the nearest candidate triangle."""
     tri = get(kind).tri  # numpy: a constant of each program that uses it
 
     def f(p, q, cand):
-        T = jnp.asarray(tri)[cand]  # (n, K, 3, 3)
-        d2 = _tri_sq(q[:, None, :], T[:, :, 0], T[:, :, 1], T[:, :, 2])
-        return jnp.min(d2, axis=1)
+        return jnp.min(_candidate_sq(tri, q, cand), axis=1)
     return f
 
 
@@ -245,7 +252,6 @@ def inside(kind: str, q: np.ndarray) -> np.ndarray:
     outward-facing mesh."""
     md = get(kind)
     cand = candidates_np(kind, q)
-    T = md.tri[cand]
-    all_d = np.asarray(_tri_sq(jnp.asarray(q)[:, None, :], T[:, :, 0], T[:, :, 1], T[:, :, 2]))
-    best = cand[np.arange(len(q)), np.argmin(all_d, axis=1)]
+    d2 = np.asarray(_candidate_sq(md.tri, jnp.asarray(q), cand))
+    best = cand[np.arange(len(q)), np.argmin(d2, axis=1)]
     return np.sum((q - md.tri[best].mean(1)) * md.normals[best], axis=1) < 0

@@ -94,15 +94,21 @@ def _local(kind: str, v: dict, m: int, rng, plane_size: float):
     raise KeyError(kind)
 
 
+def _part_area(q: dict, v: dict | None, plane_size: float) -> float:
+    if mesh.is_mesh(q["kind"]):
+        return mesh.area_np(q["kind"])
+    if v is None:
+        return bspline.area_np(q["kind"], q["p"])
+    return _area(q["kind"], v, plane_size)
+
+
 def sample_parts(parts: list[dict], n: int, rng: np.random.Generator, plane_size: float = 2.0):
     """parts: resolved parts (kind, R, t, p). Returns points (n, 3) and unit normals (n, 3)."""
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3))
-    free = [bspline.is_bspline(q["kind"]) or mesh.is_mesh(q["kind"]) for q in parts]
-    vals = [None if f else dict(zip(LAYOUT[q["kind"]], np.asarray(q["p"], float).tolist()))
-            for q, f in zip(parts, free)]
-    areas = np.array([(mesh.area_np(q["kind"]) if mesh.is_mesh(q["kind"]) else bspline.area_np(q["kind"], q["p"]))
-                      if v is None else _area(q["kind"], v, plane_size) for q, v in zip(parts, vals)])
+    vals = [None if bspline.is_bspline(q["kind"]) or mesh.is_mesh(q["kind"])
+            else dict(zip(LAYOUT[q["kind"]], np.asarray(q["p"], float).tolist())) for q in parts]
+    areas = np.array([_part_area(q, v, plane_size) for q, v in zip(parts, vals)])
     if not np.isfinite(areas).all() or areas.sum() <= 0:
         raise ValueError("the model has no surface area at these parameters")
     counts = rng.multinomial(n, areas / areas.sum())
