@@ -2,8 +2,12 @@
 N = 100k, 1M, 2M points, with peers in the same run on the same cloud:
 
   objective : one evaluation of an 11-column row at the solution: genfit over every point (JAX,
-              nearest-instance lookup), genfit over the points within 5 sigma only (what grid
-              culling would visit; the rest count 1 each), numpy over every point (nearest column)
+              nearest-instance lookup); genfit grid-culled (fit.grid: the model at the occupied
+              cells' centres, then the points of the cells kept, the rest counting 1 each), whole
+              and its second half alone (the points within 6 sigma, what a polish evaluates
+              while its near set holds); numpy over every point (nearest column)
+  growth    : the same row's evaluation on the scene cut to the north row (y > 3.75 m) and on the
+              whole temple, at equal density: how each evaluation grows with the scene
   fit row   : `stdlib:column_row` with base and height set, from the standard bounds otherwise,
               several seeds: wall time, count, worst centre and radius error against the nearer
               long row
@@ -33,6 +37,7 @@ from objective_speed import median_time  # noqa: E402
 
 from genfit.cloud import Cloud  # noqa: E402
 from genfit.compiler.lower import compile_problem  # noqa: E402
+from genfit.fit.grid import CellGrid  # noqa: E402
 from genfit.fit.objective import make_objective  # noqa: E402
 from genfit.fit.run import FitConfig, fit  # noqa: E402
 from genfit.jaxcfg import jnp  # noqa: E402
@@ -70,10 +75,41 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
     culled = median_time(lambda: float(obj._value(theta, Pn, s2, wn, 0.0)) + (len(pts) - len(near)), repeat)
     ref = median_time(lambda: _numpy_row(pts, a, b, s2), repeat)
     v_full = float(obj._value(theta, P, s2, w, 0.0))
-    v_cull = float(obj._value(theta, Pn, s2, wn, 0.0)) + (len(pts) - len(near))
+    t0 = time.perf_counter()
+    grid = CellGrid(pts)
+    build = time.perf_counter() - t0
+    grid_eval = median_time(lambda: _culled(grid, pb, obj, theta, s2), repeat)
+    v_grid = _culled(grid, pb, obj, theta, s2)
     return {"genfit_full_ms": full * 1e3, "genfit_near_ms": culled * 1e3, "near_points": len(near),
-            "numpy_ms": ref * 1e3, "ratio_numpy_full": ref / full, "ratio_numpy_near": ref / culled,
-            "near_vs_full_rel": abs(v_cull - v_full) / v_full}
+            "genfit_grid_ms": grid_eval * 1e3, "grid_build_s": build, "grid_cells": grid.n_cells,
+            "grid_cell_m": grid.h, "numpy_ms": ref * 1e3, "ratio_numpy_full": ref / full,
+            "ratio_numpy_near": ref / culled, "ratio_full_grid": full / grid_eval,
+            "grid_vs_full_rel": abs(v_grid - v_full) / v_full}
+
+
+def _culled(grid: CellGrid, pb, obj, theta, s2) -> float:
+    """One grid-culled evaluation (fit.grid): cells, then their points; beyond 6 sigma count 1."""
+    nr = grid.near(lambda q: pb.distance(theta, q), 6 * np.sqrt(s2))
+    return float(obj.value(theta, nr.points, s2)) + nr.n_far
+
+
+def growth(pts: np.ndarray, repeat: int = 5) -> dict:
+    """The north row's evaluation on the scene cut to that row and on the whole temple."""
+    a, b, _ = ROWS["north"]
+    theta = np.array([11, *a, *b, 0.4])
+    s2 = SIGMA ** 2
+    out = {}
+    for name, cloud in (("one_row", pts[pts[:, 1] > 3.75]), ("four_rows", pts)):
+        pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[1.5], height=[8.0]))
+        obj = make_objective(pb)
+        P, w = jnp.asarray(cloud), jnp.ones(len(cloud))
+        grid = CellGrid(cloud)
+        out[name] = {"points": len(cloud),
+                     "full_ms": 1e3 * median_time(lambda: float(obj._value(theta, P, s2, w, 0.0)), repeat),
+                     "grid_ms": 1e3 * median_time(lambda: _culled(grid, pb, obj, theta, s2), repeat)}
+    out["full_growth"] = out["four_rows"]["full_ms"] / out["one_row"]["full_ms"]
+    out["grid_growth"] = out["four_rows"]["grid_ms"] / out["one_row"]["grid_ms"]
+    return out
 
 
 def _numpy_row(pts, a, b, s2):
@@ -133,11 +169,20 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
         pts = temple_points(n)
         rows.append({"points": n, "objective": objective_row(pts), "fit_row": fit_rows(pts, seeds),
                      "plane": planes(pts)})
-    print(f"{'points':>9} {'full ms':>8} {'near ms':>8} {'numpy ms':>9} {'numpy/full':>10} {'numpy/near':>10} {'near pts':>9}")
+        if n == max(sizes):
+            grown = growth(pts)
+    print(f"{'points':>9} {'full ms':>8} {'grid ms':>8} {'near ms':>8} {'numpy ms':>9} {'full/grid':>9} "
+          f"{'numpy/full':>10} {'near pts':>9} {'cells':>7} {'build s':>7} {'grid rel':>8}")
     for r in rows:
         o = r["objective"]
-        print(f"{r['points']:>9} {o['genfit_full_ms']:>8.2f} {o['genfit_near_ms']:>8.2f} {o['numpy_ms']:>9.1f} "
-              f"{o['ratio_numpy_full']:>10.1f} {o['ratio_numpy_near']:>10.1f} {o['near_points']:>9}")
+        print(f"{r['points']:>9} {o['genfit_full_ms']:>8.2f} {o['genfit_grid_ms']:>8.2f} {o['genfit_near_ms']:>8.2f} "
+              f"{o['numpy_ms']:>9.1f} {o['ratio_full_grid']:>9.2f} {o['ratio_numpy_full']:>10.1f} "
+              f"{o['near_points']:>9} {o['grid_cells']:>7} {o['grid_build_s']:>7.2f} {o['grid_vs_full_rel']:>8.1e}")
+    g = grown
+    print(f"\ngrowth at {max(sizes)} points, one row -> four rows at equal density "
+          f"({g['one_row']['points']} -> {g['four_rows']['points']} points): full scan "
+          f"{g['one_row']['full_ms']:.2f} -> {g['four_rows']['full_ms']:.2f} ms ({g['full_growth']:.2f}x), grid "
+          f"{g['one_row']['grid_ms']:.2f} -> {g['four_rows']['grid_ms']:.2f} ms ({g['grid_growth']:.2f}x; target <= 1.3x)")
     print(f"\n{'points':>9} {'seed':>4} {'count':>5} {'centre mm':>9} {'radius mm':>9} {'fit s':>6} {'search s':>8} ok")
     for r in rows:
         for f in r["fit_row"]:
@@ -151,7 +196,7 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
         print(f"{r['points']:>9} {p['genfit_s']:>8.2f} {p['genfit_angle_deg']:>10.4f} {o3}")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak RSS of the whole benchmark: {rss:.0f} MB")
-    return {"benchmark": "temple", "sigma": SIGMA, "rows": rows, "peak_rss_mb": rss}
+    return {"benchmark": "temple", "sigma": SIGMA, "rows": rows, "growth": grown, "peak_rss_mb": rss}
 
 
 if __name__ == "__main__":

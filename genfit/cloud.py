@@ -206,7 +206,7 @@ def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m:
     n = len(points)
     if n < k + 1:
         return 0.0
-    tree = cKDTree(points)
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)  # 2x faster to build, same answers
     q = points[rng.choice(n, size=min(m, n), replace=False)]
     _, idx = tree.query(q, k=k)
     nb = points[idx]

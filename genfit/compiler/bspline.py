@@ -65,9 +65,72 @@ def basis(u, t: np.ndarray, d: int, xp=jnp):
     return N
 
 
-def basis_d(u, t: np.ndarray, d: int):
-    """(basis values, derivatives with respect to u), each (m, n)."""
-    return jax.jvp(lambda x: basis(x, t, d), (u,), (jnp.ones_like(u),))
+@lru_cache(maxsize=64)
+def span_tables(n: int, d: int) -> np.ndarray:
+    """(n - d, d + 1, d + 1): on knot span s of the clamped uniform knots, the d + 1 basis
+    functions that do not vanish there (N_s .. N_s+d) as polynomials in the span's own coordinate
+    x in [0, 1], coefficient of x^p last. Exact: fitted through d + 1 Cox-de Boor values per span
+    (each piece is a polynomial of degree d)."""
+    t, ns = knots(n, d), n - d
+    x = np.linspace(0.0, 1.0, d + 1) if d else np.array([0.5])
+    V = np.vander(x, d + 1, increasing=True)
+    out = np.zeros((ns, d + 1, d + 1))
+    for s in range(ns):
+        vals = basis((s + x) / ns, t, d, np)[:, s:s + d + 1]  # (points, functions)
+        out[s] = np.linalg.solve(V, vals).T
+    return out
+
+
+def patch_poly(net, du: int, dv: int):
+    """The patch as one bivariate polynomial per pair of knot spans: (nsu * nsv, (du + 1) *
+    (dv + 1) * 3) coefficients of x^p y^q, linear in the net; computed once per theta, so a point
+    costs one row gather and two Horner passes (on XLA CPU about half the time of contracting the
+    whole basis with the whole net, and the same for any net size)."""
+    nu, nv = net.shape[0], net.shape[1]
+    nsu, nsv = nu - du, nv - dv
+    iu = np.arange(nsu)[:, None] + np.arange(du + 1)[None]
+    iv = np.arange(nsv)[:, None] + np.arange(dv + 1)[None]
+    P = net[iu[:, None, :, None], iv[None, :, None, :]]  # (nsu, nsv, du+1, dv+1, 3)
+    A = jnp.einsum("sap,tbq,stabk->stpqk", span_tables(nu, du), span_tables(nv, dv), P)
+    return A.reshape(nsu * nsv, (du + 1) * (dv + 1) * 3)
+
+
+def _span(u, ns: int):
+    """Span index and local coordinate of u, clamped to [0, 1] (u = 1 in the last span)."""
+    u = jnp.where(u < 0.0, 0.0, jnp.where(u > 1.0, 1.0, u))
+    y = u * ns
+    s = jnp.clip(jnp.floor(y), 0, ns - 1)
+    return s.astype(jnp.int32), y - s
+
+
+def _horner(c, x, deg: int):
+    """sum_p c[:, p] x^p and its x-derivative, c (m, deg + 1, ...)."""
+    x = x.reshape(x.shape + (1,) * (c.ndim - 2))
+    val, der = c[:, deg], deg * c[:, deg]
+    for p in range(deg - 1, -1, -1):
+        val = val * x + c[:, p]
+        if p > 0:
+            der = der * x + p * c[:, p]
+    return val, (der if deg else jnp.zeros_like(val))
+
+
+def surface_poly(A, u, v, shape: tuple[int, int, int, int]):
+    """S(u, v), Su, Sv (m, 3) from patch_poly's coefficients; shape = (du, dv, nu, nv)."""
+    du, dv, nu, nv = shape
+    nsu, nsv = nu - du, nv - dv
+    su, x = _span(u, nsu)
+    sv, y = _span(v, nsv)
+    c = jnp.take(A, su * nsv + sv, axis=0).reshape(-1, du + 1, dv + 1, 3)
+    cy, dcy = _horner(jnp.swapaxes(c, 1, 2), y, dv)  # (m, du+1, 3): Horner over y first
+    S, Sx = _horner(cy, x, du)
+    Sy, _ = _horner(dcy, x, du)
+    return S, Sx * nsu, Sy * nsv
+
+
+def surface(net, u, v, du: int, dv: int):
+    """Points S(u, v) (m, 3) with first derivatives Su, Sv (m, 3) of the net (nu, nv, 3)."""
+    nu, nv = net.shape[0], net.shape[1]
+    return surface_poly(patch_poly(net, du, dv), u, v, (du, dv, nu, nv))
 
 
 @lru_cache(maxsize=64)
@@ -77,17 +140,6 @@ def _static(du: int, dv: int, nu: int, nv: int):
     gv = np.linspace(0, 1, GRID_PER_SPAN * (nv - dv) + 1)
     Bu, Bv = basis(gu, tu, du, np), basis(gv, tv, dv, np)
     return tu, tv, gu, gv, Bu, Bv
-
-
-def surface(net, u, v, du: int, dv: int):
-    """Points S(u, v) (m, 3) with first derivatives Su, Sv (m, 3) of the net (nu, nv, 3)."""
-    nu, nv = net.shape[0], net.shape[1]
-    Nu, dNu = basis_d(u, knots(nu, du), du)
-    Nv, dNv = basis_d(v, knots(nv, dv), dv)
-    S = jnp.einsum("mi,ijk,mj->mk", Nu, net, Nv)
-    Su = jnp.einsum("mi,ijk,mj->mk", dNu, net, Nv)
-    Sv = jnp.einsum("mi,ijk,mj->mk", Nu, net, dNv)
-    return S, Su, Sv
 
 
 def grid_points(net, du: int, dv: int):
@@ -107,23 +159,24 @@ def closest_uv(net, q, du: int, dv: int):
     k = jnp.argmin(d2, axis=1)
     u = jnp.asarray(gu)[k // len(gv)]
     v = jnp.asarray(gv)[k % len(gv)]
-    return newton_uv(net, q, u, v, du, dv, NEWTON_STEPS)
+    return newton_uv(patch_poly(net, du, dv), q, u, v, (du, dv, net.shape[0], net.shape[1]), NEWTON_STEPS)
 
 
-def newton_uv(net, q, u, v, du: int, dv: int, steps: int):
+def newton_uv(A, q, u, v, shape: tuple[int, int, int, int], steps: int):
     """Gauss-Newton steps on the foot parameters (u, v) of q, from the given start, clamped to
     the domain; a step moves at most two tessellation cells; at an edge of the domain a step
     pushing outward becomes a step along the edge; the best (u, v) seen is returned, so no step
-    makes the distance worse than the start's. Not differentiated."""
-    net, q = jax.lax.stop_gradient(net), jax.lax.stop_gradient(q)
-    nu, nv = net.shape[0], net.shape[1]
+    makes the distance worse than the start's. A: patch_poly's coefficients, shape = (du, dv,
+    nu, nv). Not differentiated."""
+    A, q = jax.lax.stop_gradient(A), jax.lax.stop_gradient(q)
+    du, dv, nu, nv = shape
     hu, hv = 2.0 / (GRID_PER_SPAN * (nu - du)), 2.0 / (GRID_PER_SPAN * (nv - dv))
 
     def step(_, c):
         # one loop body, traced and compiled once (unrolled, the steps made every program that
         # measures to a patch several times larger: slower to trace, lower and load from cache)
         u, v, best_u, best_v, best_d = c
-        S, Su, Sv = surface(net, u, v, du, dv)
+        S, Su, Sv = surface_poly(A, u, v, shape)
         r = S - q
         d2 = jnp.sum(r * r, 1)
         better = d2 < best_d
@@ -160,9 +213,9 @@ def kernel_warm(kind: str):
     du, dv, nu, nv = parse_kind(kind)
 
     def f(p, q, uv):
-        net = jnp.reshape(p, (nu, nv, 3))
-        u, v = newton_uv(net, q, uv[:, 0], uv[:, 1], du, dv, WARM_STEPS)
-        S, _, _ = surface(net, u, v, du, dv)
+        A = patch_poly(jnp.reshape(p, (nu, nv, 3)), du, dv)
+        u, v = newton_uv(A, q, uv[:, 0], uv[:, 1], (du, dv, nu, nv), WARM_STEPS)
+        S, _, _ = surface_poly(A, u, v, (du, dv, nu, nv))
         return jnp.sum((S - q) ** 2, axis=1)
     return f
 

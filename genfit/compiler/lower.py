@@ -172,11 +172,14 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
 
     def sqdistance(theta, points):
         rows = []
+        dt = points.dtype
+        org = jnp.asarray(origin, dt)
         for q in ev_fast.model_parts(values(theta)):
+            q = _in_dtype(q, dt)
             if isinstance(q, PartArray):
-                rows.append(_array_sq(q, points, origin))
+                rows.append(_array_sq(q, points, org))
                 continue
-            d2 = kernel(q.kind)(q.p, to_local(points, q.t - origin, q.R))
+            d2 = kernel(q.kind)(q.p, to_local(points, q.t - org, q.R))
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
         return jnp.min(jnp.stack(rows), axis=0)
 
@@ -293,6 +296,15 @@ def _traced_once(model_parts):
         return [PartInst(kind, R, t, p, True if always else mask, label, cls)
                 for (kind, label, cls, always), (R, t, p, mask) in zip(static, out)]
     return resolve
+
+
+def _in_dtype(q, dt):
+    """The part's arrays in the points' precision (float32 for the global search's candidates)."""
+    import dataclasses
+    if dt == jnp.float64:
+        return q
+    f = {k: jnp.asarray(getattr(q, k), dt) for k in ("R", "t", "p", "t0", "dt", "start", "stop") if hasattr(q, k)}
+    return dataclasses.replace(q, **f)
 
 
 def to_local(points, t, R):

@@ -57,10 +57,22 @@ def _mad(r: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(r))) if len(r) else 0.0
 
 
+DECIDE_POINTS = 200_000  # a larger cloud is judged on a uniform subsample of this size
+
+
 def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, rounds: int = 4) -> PlanePiece | None:
     """The plane the instance's inliers (bool mask over `points`) lie on, or None when they do not.
 
-    threshold: the instance's inlier distance; it floors the band's tolerance."""
+    threshold: the instance's inlier distance; it floors the band's tolerance. A cloud of more
+    than DECIDE_POINTS is judged on a uniform subsample (every count in the rule scales alike);
+    the band of an accepted plane then covers every point."""
+    if len(points) > DECIDE_POINTS:
+        pick = np.sort(np.random.default_rng(0).choice(len(points), DECIDE_POINTS, replace=False))
+        piece = plane_piece(points[pick], inliers[pick], threshold, rounds)
+        if piece is None:
+            return None
+        band = np.abs((points - piece.point) @ piece.normal) < piece.tolerance
+        return PlanePiece(piece.point, piece.normal, piece.tolerance, band, piece.share)
     x = points[inliers]
     if len(x) < 10:
         return None

@@ -52,8 +52,8 @@ class ModelToData:
         p, m = _pad(np.asarray(points, float))
         return self._value(jnp.asarray(theta, float), p, m, self.consts)
 
-    def values(self, thetas, points, s2=0.0, rho=0.0):
-        thetas = np.asarray(thetas, float)
+    def values(self, thetas, points, s2=0.0, rho=0.0, single: bool = False):
+        thetas = np.asarray(thetas, float)  # single: ignored (the nearest points are found in float32)
         if len(thetas) == 0:
             return np.zeros(0)
         p, m = _pad(np.asarray(points, float))

@@ -214,7 +214,7 @@ class _WarmRobust:
     def value(self, theta, points, s2, rho=0.0, size=0):
         return self._v(jnp.asarray(theta, float), points, self.uv, s2, self.w)
 
-    def values(self, thetas, points, s2, rho=0.0):
+    def values(self, thetas, points, s2, rho=0.0, single: bool = False):
         return np.array([float(self.value(t, points, s2)) for t in thetas])
 
     def value_and_grad(self, theta, points, s2, rho=0.0, size=0):

@@ -56,11 +56,14 @@ class Objective:
         p, w = _pad(points, size)
         return self._value(theta, p, s2, w, rho)
 
-    def values(self, thetas, points, s2, rho=0.0):
+    def values(self, thetas, points, s2, rho=0.0, single: bool = False):
         """Objective of each row of thetas in one call: a jitted lax.map over the candidates (a
         loop inside XLA, no dispatch per candidate). On CPU it beats a Python loop of single calls
         (90 candidates x 10k points: 7.3 ms against 21 ms) and a vmapped batch (5.4 against 7.3 ms
         in float32).
+        single: evaluate in float32, 2.4x faster on XLA CPU (a 96-candidate generation of an
+        11-column row on 10k points: 5.6 ms against 13.4 ms); for the global search, on points
+        whose coordinates float32 resolves far below sigma (see `single_ok`).
         Batches are padded to a multiple of 16 (repeating the first row) to bound recompiles."""
         thetas = np.asarray(thetas, float)
         if len(thetas) == 0:
@@ -68,11 +71,22 @@ class Objective:
         p, w = _pad(points)
         m = 16 * -(-len(thetas) // 16)
         batch = np.concatenate([thetas, np.repeat(thetas[:1], m - len(thetas), axis=0)])
+        if single:
+            f = np.float32
+            return np.asarray(self._batch(batch.astype(f), p.astype(f), f(s2), w.astype(f), f(rho)),
+                              float)[:len(thetas)]
         return np.asarray(self._batch(batch, p, s2, w, rho))[:len(thetas)]
 
     def value_and_grad(self, theta, points, s2, rho=0.0, size: int = 0):
         p, w = _pad(points, size)
         return self._vg(theta, p, s2, w, rho)
+
+
+def single_ok(points: np.ndarray, sigma: float) -> bool:
+    """Whether float32 resolves the points' coordinates (relative to the problem's origin) to
+    within 1e-3 sigma: a 40 m scene at 1 cm does; a georeferenced cloud fitted in its own
+    coordinates does not."""
+    return bool(len(points)) and float(np.abs(points).max()) * 2.0 ** -24 < 1e-3 * sigma
 
 
 def box_volume(points: np.ndarray) -> float:

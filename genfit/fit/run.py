@@ -10,8 +10,9 @@ import numpy as np
 from genfit.cloud import Cloud, estimate_noise
 from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
-from genfit.fit.objective import background_density, box_volume, make_objective, sigma_for_noise
+from genfit.fit.objective import background_density, box_volume, make_objective, sigma_for_noise, single_ok
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
+from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.moves import IntegerMoves
 from genfit.fit.polish import polish
 from genfit.fit.search import anneal_search, distinct
@@ -40,6 +41,7 @@ class FitConfig:
     min_inliers: int = 30
     metric: str = "data-to-model"      # or "model-to-data" (paper 2; see fit.match)
     template_samples: int = 595        # model-to-data: samples on the template (paper 2's n)
+    cull: bool = True                   # grid culling of whole-cloud passes (fit.grid; robust objective)
     progress: object = None             # callable(message: str) or None
     extra: dict = field(default_factory=dict)
 
@@ -64,8 +66,14 @@ def _near(problem: FitProblem, theta, points, cut: float) -> np.ndarray:
     return points[d2 < cut * cut]
 
 
-def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig, rng) -> dict:
-    """One instance: DE with annealed sigma on a subsample, then polish of the best distinct members."""
+def _dist(problem: FitProblem, theta):
+    return lambda q: problem.distance(theta, q)
+
+
+def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig, rng,
+            grid: CellGrid | None = None) -> dict:
+    """One instance: DE with annealed sigma on a subsample, then polish of the best distinct members.
+    grid: `points` bucketed (fit.grid), for the passes over all of them."""
     obj = make_objective(problem, cfg.objective)
     lo, hi = problem.spec.bounds()
     integ = problem.spec.integrality()
@@ -74,11 +82,12 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     sigma0 = max(cfg.sigma0 * diag, 4 * sigma_f)
     sched = _schedule(sigma0, sigma_f)
     sub = points if len(points) <= cfg.subsample else points[rng.choice(len(points), cfg.subsample, replace=False)]
-    rho_sub = background_density(points, len(sub))
+    vol = box_volume(points)  # background densities below: n / vol (one pass over the points)
+    rho_sub = len(sub) / vol
     t0 = time.perf_counter()
     if problem.spec.dim == 0:
         best = np.zeros(0)
-        rho_all = background_density(points, len(points))
+        rho_all = len(points) / vol
         return {"theta": best, "value": float(obj.value(best, points, sigma_f ** 2, rho_all)), "sigma": sigma_f,
                 "schedule": sched, "search_s": 0.0, "polish_s": 0.0, "history": []}
     history = []
@@ -96,7 +105,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     pop, en = anneal_search(obj, sub, lo, hi, integ, de_sched, rng, popsize=cfg.popsize,
                             gens_per_stage=max(cfg.gens_per_stage, -(-cfg.min_generations // len(de_sched))),
                             on_stage=stage, feasible=feasible, rho=rho_sub,
-                            strata_gens=cfg.gens_per_stage)
+                            strata_gens=cfg.gens_per_stage,
+                            single=cfg.objective == "robust" and single_ok(sub, de_sched[-1]))
     moves = IntegerMoves(problem, lo, hi, integ)
     s2_de = de_sched[-1] ** 2
     t1 = time.perf_counter()
@@ -105,7 +115,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     # candidates are polished and compared on a larger subsample; the winner alone on every point
     psub = points if len(points) <= cfg.polish_subsample else \
         points[rng.choice(len(points), cfg.polish_subsample, replace=False)]
-    rho_p, rho_all = background_density(points, len(psub)), background_density(points, len(points))
+    rho_p, rho_all = len(psub) / vol, len(points) / vol
 
     def stages(theta):
         for s in polish_sched:
@@ -132,13 +142,17 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             best, best_v = theta, v
     size = len(psub)
     if len(psub) < len(points):
-        near = _near(problem, best, points, 6 * sigma_f)
+        near = grid.near(_dist(problem, best), 6 * sigma_f).points if grid else _near(problem, best, points, 6 * sigma_f)
         size = max(size, int(1.2 * len(near)))  # the score below reuses the same compiled size
         if len(near):
             # paper 1's sum alone: the area prior chose the extents; its constant pull on the surface
             # area would bias radii by about one standard error at 50k points (benchmarks/uncertainty.py)
             best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=0.0, size=size)
-    best_v = score(best, points, rho_all, size)
+    if grid is not None:  # the points beyond 6 sigma count 1 each (to within exp(-36))
+        nr = grid.near(_dist(problem, best), 6 * sigma_f)
+        best_v = float(obj.value(best, nr.points, sigma_f ** 2, rho_all, size)) + nr.n_far
+    else:
+        best_v = score(best, points, rho_all, size)
     t2 = time.perf_counter()
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,
@@ -199,6 +213,53 @@ def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx:
     return inst, inl
 
 
+class _Pool:
+    """The cloud's points not yet explained (by an instance, or a plane taken out), kept in sync
+    with their grid (fit.grid) when culling: the passes over all of them visit only the cells near
+    the model."""
+
+    def __init__(self, points: np.ndarray, cull: bool):
+        self.all = points
+        self.alive = np.ones(len(points), bool)
+        self.points = points
+        self.grid = CellGrid(points) if cull else None
+
+    def _remove(self, index: np.ndarray) -> None:
+        self.alive[index] = False
+        if self.grid is not None:
+            self.grid.remove(index)
+        self.points = self.all[self.alive]
+
+    def take_out(self, mask: np.ndarray) -> None:
+        """Remove the points `mask` (bool over self.points)."""
+        self._remove(np.flatnonzero(self.alive)[mask])
+
+    def near_mask(self, problem: FitProblem, theta, t: float) -> np.ndarray:
+        """bool over self.points: within t of the model."""
+        if self.grid is None:
+            return np.asarray(problem.distance(theta, self.points)) < t
+        m = np.zeros(len(self.all), bool)
+        m[self.grid.near(_dist(problem, theta), t).index] = True
+        return m[self.alive]
+
+    def take_instance(self, problem: FitProblem, theta, eps: float, sigma: float, idx: int) -> Instance:
+        """The instance at theta, its inliers removed from the pool."""
+        if self.grid is None:
+            inst, inl = _instance(problem, theta, self.points, eps, sigma, idx)
+            self.take_out(inl)
+            return inst
+        # beyond 6 sigma a point carries exp(-36) of the score and none of the errors' weight
+        nr = self.grid.near(_dist(problem, theta), 6 * sigma)
+        inst, inl = _instance(problem, theta, nr.points, eps, sigma, idx, d=nr.d)
+        self._remove(nr.index[inl])
+        return inst
+
+    def describe(self) -> dict | None:
+        g = self.grid
+        return None if g is None else {"cell_m": g.h, "cells": g.n_cells, "rule": "cells whose centre lies "
+                                       "beyond cut + half their diagonal hold no point within cut"}
+
+
 def noise_level(points: np.ndarray, cfg: FitConfig, rng) -> tuple[float, str]:
     """The noise level eps (m) and where it came from: --noise, or estimated from the cloud."""
     if cfg.noise is not None:
@@ -224,16 +285,17 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                          file=cloud.path)
     eps, eps_src = noise_level(points, cfg, rng)
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
-    remaining = points
+    pool = _Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS)
     instances, runs, stop, planes_out = [], [], None, []
     for idx in range(n_max):
+        remaining = pool.points
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
         _say(cfg, f"instance {idx}: {len(remaining)} points")
-        run = fit_one(problem, remaining, eps, cfg, rng)
+        run = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
         for attempt in range(MAX_PLANES_OUT + 1):
             thr = INLIER_SIGMAS * run["sigma"]
-            near = np.asarray(problem.distance(run["theta"], remaining)) < thr
+            near = pool.near_mask(problem, run["theta"], thr)
             chance = chance_inliers(problem, run["theta"], remaining, thr)
             by_chance = cfg.instances == "auto" and near.sum() < 2 * chance + 5 * math.sqrt(chance)
             rejected = near.sum() < cfg.min_inliers or by_chance
@@ -244,14 +306,15 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                 break
             planes_out.append({"instance": idx, **piece.to_dict(cloud.offset)})
             _say(cfg, f"instance {idx}: took out a plane of {int(piece.band.sum())} points (the candidate lay on it)")
-            remaining = remaining[~piece.band]
+            pool.take_out(piece.band)
+            remaining = pool.points
             if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
                 if idx == 0:
                     raise FitFailure(f"no instance of {problem.model} found: every candidate lay on a plane of the "
                                      "scan, and once the planes are taken out too few points are left",
                                      file=cloud.path, hint="the scan may hold only planar structure; check --roi")
                 break
-            run = fit_one(problem, remaining, eps, cfg, rng)
+            run = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
         if rejected:
@@ -263,10 +326,9 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                  file=cloud.path, hint="check --noise, the units of the cloud, or narrow --bound")
             stop = {"instance": idx, "inliers": int(near.sum()), "chance": chance}
             break
-        inst, inl = _instance(problem, run["theta"], remaining, eps, run["sigma"], idx)
+        inst = pool.take_instance(problem, run["theta"], eps, run["sigma"], idx)
         instances.append(inst)
         runs.append(run)
-        remaining = remaining[~inl]
     t_end = time.perf_counter()
     robust = cfg.objective == "robust"
     prior = {"rho": background_density(points, len(points)),
@@ -282,6 +344,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
               "polish_s": sum(r["polish_s"] for r in runs)}
     return FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
                      settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample,
+                               "grid_culling": pool.describe(),
                                **({"auto_stop": {**stop, "rule": "inliers < 2 chance + 5 sqrt(chance)"}}
                                   if stop and cfg.instances == "auto" else {}),
                                **({"planes_taken_out": {"rule": PLANE_RULE, "planes": planes_out}}

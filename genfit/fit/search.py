@@ -14,13 +14,15 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
                   integrality: np.ndarray, sigmas: list[float], rng: np.random.Generator,
                   popsize: int = 15, gens_per_stage: int = 40,
                   on_stage=None, feasible=None, strata: int = 4, rho: float = 0.0,
-                  strata_gens: int | None = None, init: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  strata_gens: int | None = None, init: np.ndarray | None = None,
+                  single: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
     The first (coarsest) stage runs once per stratum of the widest integer parameter (see
     `strata_of`), each with its own population; the next stage starts from the best stratum's
     population plus the best member of every other one. Paper 1 splits the domain the same way.
     init: a population to start from instead (no strata), e.g. a coarser stage's.
+    single: score the generations in float32 (Objective.values).
     Returns the final population (S, dim), sorted best first, and its energies (S,).
     """
     dim = len(lo)
@@ -31,7 +33,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
         s2 = float(sigma) ** 2
 
         def func(x):  # x: (dim, S) from scipy's vectorized mode
-            return obj.values(np.ascontiguousarray(x.T), points, s2, rho)
+            return obj.values(np.ascontiguousarray(x.T), points, s2, rho, single=single)
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

@@ -1,0 +1,127 @@
+"""Grid culling (paper 1's hashed grid): the cloud bucketed once into cubic cells, so that a pass
+over "the points near the model" visits only the cells that can hold one.
+
+A distance to a surface is 1-Lipschitz, so a cell whose centre lies farther than `cut + r` from
+the model (r the cell's half-diagonal) holds no point within `cut`: the model is measured at the
+occupied cells' centres, the points of the remaining cells are gathered and measured exactly, and
+every point of a culled cell lies beyond `cut`. For paper 1's objective such a point contributes
+1 - exp(-d^2/sigma^2) >= 1 - exp(-cut^2/sigma^2), i.e. 1 to within exp(-36) at cut = 6 sigma:
+culled and full-scan values agree far within 1e-6 relative (tests/test_grid.py).
+
+Points can be taken out (an instance's inliers, `remove`) without rebuilding the grid.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from genfit.fit.objective import padded_size
+
+POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
+MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would cost more than they save
+
+
+@dataclass
+class Near:
+    """The points within `cut` of a model: their coordinates, their distances, their indices into
+    the cloud, and how many of the cloud's (alive) points lie beyond."""
+
+    points: np.ndarray
+    d: np.ndarray
+    index: np.ndarray
+    n_far: int
+
+
+class CellGrid:
+    """points (n, 3) sorted into cells of side h (chosen so that occupied cells hold about
+    POINTS_PER_CELL points each, unless given)."""
+
+    def __init__(self, points: np.ndarray, h: float | None = None):
+        given = h is not None
+        self.points = np.asarray(points, float)
+        n = len(self.points)
+        self.lo = self.points.min(0) if n else np.zeros(3)
+        self.points_hi = self.points.max(0) if n else np.ones(3)
+        ext = self.points_hi - self.lo
+        if not given:
+            h = max(float(np.cbrt(np.prod(np.maximum(ext, 1e-3 * ext.max() + 1e-12)) * POINTS_PER_CELL / max(n, 1))),
+                    1e-9)  # a first guess from the box; then refined by the occupancy it gives
+        for attempt in range(3):
+            keys = self._keys(h)
+            order = np.argsort(keys, kind="stable")
+            k = keys[order]
+            n_cells = int(np.count_nonzero(k[1:] != k[:-1])) + 1 if n else 1
+            per = n / n_cells
+            if given or attempt == 2 or 0.5 < per / POINTS_PER_CELL < 2:
+                break
+            h *= float(np.sqrt(POINTS_PER_CELL / per))  # surface scans: points per cell grow as h^2
+        self.h = float(h)
+        self.order = order                      # sorted position -> index into the cloud
+        self.sorted = self.points[order]
+        k = keys[order]
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]]) if n else np.zeros(0, int)
+        self.starts = starts
+        self.counts = np.diff(np.r_[starts, n])
+        ijk = np.floor((self.sorted[starts] - self.lo) / self.h)
+        self.centres = self.lo + (ijk + 0.5) * self.h
+        self.radius = self.h * np.sqrt(3) / 2   # half-diagonal of a cell
+        self.alive = np.ones(n, bool)           # by sorted position
+        self.n_alive = n
+        self._inv = None                        # cloud index -> sorted position, when first needed
+
+    def _keys(self, h: float) -> np.ndarray:
+        ijk = np.floor((self.points - self.lo) / h).astype(np.int64)
+        dims = np.floor((self.points_hi - self.lo) / h).astype(np.int64) + 1
+        return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.starts)
+
+    def remove(self, index: np.ndarray) -> None:
+        """Take the cloud's points `index` (indices into `points`) out of every later pass."""
+        if self._inv is None:
+            self._inv = np.empty(len(self.order), np.int64)
+            self._inv[self.order] = np.arange(len(self.order))
+        pos = self._inv[np.asarray(index, np.int64)]
+        self.n_alive -= int(self.alive[pos].sum())
+        self.alive[pos] = False
+
+    def candidates(self, centre_d: np.ndarray, cut: float) -> np.ndarray:
+        """Sorted positions of the alive points in the cells whose centre distance (centre_d, one
+        per cell) is within cut + the cell's half-diagonal."""
+        keep = np.flatnonzero(centre_d <= cut + self.radius)
+        if len(keep) == 0:
+            return np.zeros(0, np.int64)
+        c = self.counts[keep]
+        first = np.repeat(self.starts[keep] - np.cumsum(c) + c, c)
+        pos = first + np.arange(int(c.sum()))
+        return pos[self.alive[pos]]
+
+    def near(self, distance, cut: float) -> Near:
+        """The alive points within `cut` of the model whose unsigned distance function is
+        `distance(points (m, 3)) -> (m,)`; it is called on the cells' centres, then on the points
+        of the cells kept."""
+        pos = self.candidates(_padded(distance, self.centres), cut)
+        pts = self.sorted[pos]
+        d = _padded(distance, pts)
+        ok = d < cut
+        return Near(pts[ok], d[ok], self.order[pos[ok]], self.n_alive - int(ok.sum()))
+
+    def alive_points(self) -> np.ndarray:
+        """The points not removed, in the cloud's order."""
+        mask = np.zeros(len(self.order), bool)
+        mask[self.order[self.alive]] = True
+        return self.points[mask]
+
+
+def _padded(distance, pts: np.ndarray) -> np.ndarray:
+    """distance over pts padded to objective.padded_size (repeating the first row), so the
+    changing sets of successive calls share a few compiled programs."""
+    n = len(pts)
+    if n == 0:
+        return np.zeros(0)
+    m = padded_size(n)
+    q = np.concatenate([pts, np.repeat(pts[:1], m - n, axis=0)]) if m > n else pts
+    return np.asarray(distance(q))[:n]
