@@ -218,3 +218,20 @@ def test_model_to_data_needs_a_sampled_shape(ridge_case, tmp_path):
     r = run_cli("fit", "stdlib:cylinder", d / "part.ply", "--metric", "model-to-data", "-o", tmp_path / "o")
     assert r.returncode == 1 and "cannot be sampled yet" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("n", [1, 5, 1280, 70000])
+def test_nearest_rows_match_argmin(n):
+    """The packed minimum (index in the low mantissa bits) picks the true nearest data row, also
+    with masked (far) columns; beyond 2^16 points the one-hot product does."""
+    from genfit.fit.freeform import _nearest_rows
+    from genfit.jaxcfg import jnp
+    rng = np.random.default_rng(n)
+    m = 40 if n < 70000 else 3
+    d2 = rng.random((m, n)).astype(np.float32) * rng.choice([1e-10, 1e-4, 1.0], size=(m, 1)).astype(np.float32)
+    if n > 1:
+        d2[:, -1] = 1e38  # a padded column
+    rows = rng.normal(size=(n, 7))
+    got = np.asarray(_nearest_rows(jnp.asarray(d2), jnp.asarray(rows)))
+    want = rows[np.argmin(d2, axis=1)]
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)

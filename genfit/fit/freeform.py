@@ -7,8 +7,9 @@ model, so data beyond the template cost nothing; `require` constraints keep the 
 degenerating (collapsing onto a few points scores e = 0), as paper 2 warns.
 
 The nearest data point is found by brute force inside one XLA program (n x m distances, no index
-to rebuild): at paper 2's sizes (595 samples, 1154 points) that is ~0.7 M distances, well under a
-millisecond, and the minimum is differentiable almost everywhere, so the polish uses gradients.
+to rebuild, see _nearest_rows): at paper 2's sizes (595 samples, 1154 points) that is ~0.7 M
+distances, about half a millisecond, and the minimum is differentiable almost everywhere, so the
+polish uses gradients.
 The search that drives it lives in fit.match.
 """
 from __future__ import annotations
@@ -81,6 +82,29 @@ def data_surface(data: np.ndarray, k: int = 10) -> np.ndarray:
     return np.concatenate([data, normals, r[:, None]], axis=1)
 
 
+INDEX_BITS_MAX = 16  # regions of up to 2^16 points take the packed minimum (_nearest_rows)
+
+
+def _nearest_rows(d2, rows):
+    """rows[argmin_j d2[i, j]] for each i; d2 (m, n) float32, >= 0 and finite (an inf would
+    become a NaN once its low bits carry an index).
+
+    For n <= 2^INDEX_BITS_MAX the index rides in the low mantissa bits of d2 and one float
+    minimum finds value and index together: on XLA CPU that fuses with the distances (595 x 1280:
+    0.5-0.6 ms against 1.1-1.3 ms for a one-hot product, 1.7 ms for argmin and a gather). Points
+    whose squared distances agree to 2^(bits - 23) relative (0.02% at 1280 points) tie, and the
+    lower index wins. Larger regions take the one-hot product."""
+    n = d2.shape[1]
+    bits = max(1, int(np.ceil(np.log2(n))))
+    if bits > INDEX_BITS_MAX:
+        hot = (d2 <= jnp.min(d2, axis=1, keepdims=True)).astype(jnp.float32)
+        return (hot @ rows.astype(jnp.float32)) / jnp.sum(hot, axis=1, keepdims=True)
+    low = (1 << bits) - 1
+    key = (jax.lax.bitcast_convert_type(d2, jnp.int32) & ~low) | jnp.arange(n, dtype=jnp.int32)[None, :]
+    best = jax.lax.bitcast_convert_type(jnp.min(jax.lax.bitcast_convert_type(key, jnp.float32), axis=1), jnp.int32)
+    return jnp.take(rows, best & low, axis=0)
+
+
 def make_model_to_data(problem: FitProblem, n_template: int, penalty: float, surface: bool = True,
                        cover: float | None = None) -> ModelToData:
     """The metric over packed data rows (see data_surface). surface=False: paper 2's literal
@@ -103,14 +127,11 @@ def make_model_to_data(problem: FitProblem, n_template: int, penalty: float, sur
         penalty, cap = consts[0], consts[1]
         s, w = problem.template(theta, n_template)
         # the nearest data point of each sample, chosen in float32 (coordinates are relative to
-        # the region, so 1e-7 relative is nanometres) and taken by a one-hot product: on XLA CPU
-        # argmin and gather cost 3x as much; distances themselves are float64
+        # the region, so 1e-7 relative is nanometres); distances themselves are float64
         s32, d32 = jax.lax.stop_gradient(s).astype(jnp.float32), rows[:, :3].astype(jnp.float32)
         d2 = jnp.sum(s32 * s32, 1)[:, None] - 2 * s32 @ d32.T + jnp.sum(d32 * d32, 1)[None, :]
-        d2 = jnp.where(mask[None, :], d2, jnp.inf)
-        hot = (d2 <= jnp.min(d2, axis=1, keepdims=True)).astype(jnp.float32)
-        near = (hot @ rows.astype(jnp.float32)) / jnp.sum(hot, axis=1, keepdims=True)
-        near = jax.lax.stop_gradient(near.astype(s.dtype))
+        d2 = jnp.where(mask[None, :], jnp.maximum(d2, 0.0), 1e38)  # finite: see _nearest_rows
+        near = jax.lax.stop_gradient(_nearest_rows(d2, rows).astype(s.dtype))
         off = s - near[:, :3]
         if surface:
             along = jnp.sum(off * near[:, 3:6], axis=1)

@@ -221,25 +221,37 @@ class _WarmRobust:
         return self._vg(jnp.asarray(theta, float), points, self.uv, s2, self.w)
 
 
-def _slide(problem: FitProblem, obj, theta, pts, s2: float, lo, hi, steps: int = 8):
+def _slide(problem: FitProblem, theta, pts, s2: float, lo, hi, w=None, steps: int = 8):
     """The template moved along its longest axis by up to 10% of its length, in `steps` steps
     each way, keeping the best start for the polish. Along a ridge only its faded ends tell the
-    position, and a wide sigma blurs them: a polish alone can stop a millimetre off."""
+    position, and a wide sigma blurs them: a polish alone can stop a millimetre off. Each shift
+    is scored with exact closest points (a fresh tessellation search, not the warm feet: those
+    lag a shifted template by the shift)."""
     k = pose_offset(problem.spec)
     if k is None:
         return theta
-    obj.uv = problem.feet(jnp.asarray(theta, float), pts)  # near enough for shifts of a few cells
-    s, w = (np.asarray(a) for a in problem.template(jnp.asarray(theta, float), 200))
-    c = np.sum(w[:, None] * s, 0) / np.sum(w)
-    cov = np.einsum("n,ni,nj->ij", w, s - c, s - c) / np.sum(w)
+    s, a = (np.asarray(x) for x in problem.template(jnp.asarray(theta, float), 200))
+    c = np.sum(a[:, None] * s, 0) / np.sum(a)
+    cov = np.einsum("n,ni,nj->ij", a, s - c, s - c) / np.sum(a)
     val, vec = np.linalg.eigh(cov)
     axis, length = vec[:, -1], np.sqrt(12 * val[-1])  # a uniform strip of length L has variance L^2/12
     shifts = np.linspace(-0.1, 0.1, 2 * steps + 1) * length
     cands = np.repeat(np.asarray(theta, float)[None], len(shifts), axis=0)
     cands[:, k:k + 3] += shifts[:, None] * axis[None, :]
     cands = np.clip(cands, lo, hi)
-    f = obj.values(cands, pts, s2)
+    f = [float(_robust_exact(problem, jnp.asarray(c_, float), pts, s2, w)) for c_ in cands]
     return cands[int(np.argmin(f))]
+
+
+@jax.jit
+def _robust_sum(d2, w, s2):
+    return jnp.sum(w * -jnp.expm1(-d2 / s2))
+
+
+def _robust_exact(problem: FitProblem, theta, pts, s2: float, w=None):
+    """Paper 1's sum over the (padded) region with exact distances; w: the padding's mask."""
+    d2 = problem.sqdistance(theta, pts)
+    return _robust_sum(d2, jnp.ones(d2.shape[0]) if w is None else w, s2)
 
 
 def warm_errors(problem: FitProblem, theta, points: np.ndarray, sigma: float):
@@ -272,14 +284,16 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
                          rounds: int = 2) -> tuple[np.ndarray, float]:
     """Paper 1's robust objective over the region, at 16, 4 and 1 sigma (the first wide enough to
     pull a template shifted along its ridge back, where the ridge fades out); at each sigma a few
-    rounds, the feet recomputed from scratch between rounds."""
+    rounds, the feet recomputed from scratch between rounds. Before the 4 and 1 sigma stages,
+    and once more at the end, the template slides along its ridge (`_slide`): a polish can stop
+    in a basin a millimetre or two along it, and the end's slide is kept only if its polish
+    lowers the objective."""
     obj = _WarmRobust(problem)
     lo, hi = problem.spec.bounds()
     integ = problem.spec.integrality()
     pts = obj.pad(points)
-    for s in (16 * sigma, 4 * sigma, sigma):
-        if s == 4 * sigma:
-            theta = _slide(problem, obj, theta, pts, s * s, lo, hi)
+
+    def stage(theta, s):
         for _ in range(rounds):
             obj.uv = problem.feet(jnp.asarray(theta, float), pts)
             new, _ = polish(obj, theta, pts, s * s, lo, hi, integ, maxiter=50)
@@ -287,8 +301,24 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
             theta = new
             if moved < 1e-7:
                 break
-    obj.uv = problem.feet(jnp.asarray(theta, float), pts)
-    return theta, float(obj.value(theta, pts, sigma * sigma))
+        return theta
+
+    def final(theta):
+        obj.uv = problem.feet(jnp.asarray(theta, float), pts)
+        return float(obj.value(theta, pts, sigma * sigma))
+
+    for s in (16 * sigma, 4 * sigma, sigma):
+        if s < 16 * sigma:
+            theta = _slide(problem, theta, pts, s * s, lo, hi, obj.w)
+        theta = stage(theta, s)
+    f = final(theta)
+    moved = _slide(problem, theta, pts, sigma * sigma, lo, hi, obj.w)
+    if not np.array_equal(moved, theta):
+        other = stage(moved, sigma)
+        f_other = final(other)
+        if f_other < f:
+            theta, f = other, f_other
+    return theta, f
 
 
 def _subset(points: np.ndarray, n: int, rng) -> np.ndarray:
