@@ -23,7 +23,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/pip install -q -e '.[bench]' || echo "bench extra (Open3D) not installed: its peer rows are skipped"
+	$(BIN)/pip install -q -e '.[bench]' || for peer in open3d cgal; do \
+	    $(BIN)/pip install -q $$peer || echo "peer $$peer not installed: its rows are skipped"; done
 	$(BIN)/python benchmarks/run_all.py
 
 clean:

@@ -14,13 +14,19 @@ N = 100k, 1M, 2M points, with peers in the same run on the same cloud:
   plane     : the dominant plane, genfit `stdlib:plane --noise 0.01` against Open3D's RANSAC
               `segment_plane(0.03, 3, 1000)` (bench extra; skipped when Open3D is missing):
               wall time and angle from +z (every large face of the temple is horizontal)
+  scene     : at 1M points, every column: genfit `stdlib:column_row --instances auto` (base and
+              height set) against CGAL's Efficient RANSAC (bench extra: `cgal`; normals by PCA
+              over 12 neighbours, which it needs, then planes and cylinders at epsilon 3 cm):
+              columns found, spurious ones, centre and radius errors, wall time
 
 Prints tables and writes benchmarks/results/temple.json (with peak RSS).
 """
 from __future__ import annotations
 
+import re
 import resource
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -163,14 +169,98 @@ def planes(pts: np.ndarray) -> dict:
     return out
 
 
+def true_columns() -> np.ndarray:
+    """(28, 2): the temple's column centres."""
+    out = []
+    for a, b, n in ROWS.values():
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        out += [a + i / max(n - 1, 1) * (b - a) for i in range(n)]
+    return np.asarray(out)
+
+
+def column_errors(found: list[tuple[np.ndarray, float]], match: float = 0.2) -> dict:
+    """found: (centre xy, radius) per reported column; each true column takes its nearest report
+    within `match` m; reports matching no column are spurious."""
+    cols = true_columns()
+    used, centre, radius = set(), [], []
+    for c in cols:
+        d = [float(np.linalg.norm(xy - c)) for xy, _ in found]
+        j = int(np.argmin(d)) if d else -1
+        if j >= 0 and d[j] < match:
+            used.add(j)
+            centre.append(d[j])
+            radius.append(abs(found[j][1] - 0.4))
+    out = {"columns": len(cols), "found": len(centre), "reported": len(found),
+           "spurious": len([j for j in range(len(found)) if j not in used and
+                            min(float(np.linalg.norm(found[j][0] - c)) for c in cols) >= match])}
+    if centre:
+        out.update({"centre_median_mm": 1e3 * float(np.median(centre)), "centre_max_mm": 1e3 * max(centre),
+                    "radius_median_mm": 1e3 * float(np.median(radius)), "radius_max_mm": 1e3 * max(radius)})
+    return out
+
+
+def genfit_scene(pts: np.ndarray) -> dict:
+    pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[1.5], height=[8.0]))
+    t = time.perf_counter()
+    res = fit(pb, Cloud(pts, "synthetic temple", "", len(pts), 0), FitConfig(seed=0, instances="auto"))
+    wall = time.perf_counter() - t
+    found = []
+    for inst in res.instances:
+        p = inst.params
+        f, l, k = np.array(p["first"]), np.array(p["last"]), int(p["count"])
+        found += [(f + i / max(k - 1, 1) * (l - f), p["radius"]) for i in range(k)]
+    return {"wall_s": wall, "rows": len(res.instances), "counts": [int(i.params["count"]) for i in res.instances],
+            **column_errors(found)}
+
+
+_CYL = re.compile(r"cylinder center: \(([^)]*)\) axis: \(([^)]*)\) radius:\s*([-0-9.e+]+)")
+
+
+def cgal_scene(pts: np.ndarray) -> dict:
+    """CGAL's Efficient RANSAC as its Python bindings are used (the points go in through a PLY
+    file: inserting 1M points one by one from Python would dominate); each cylinder's axis taken
+    at mid-column height (z = 5.5 m)."""
+    try:
+        from CGAL.CGAL_Point_set_3 import Point_set_3
+        from CGAL.CGAL_Point_set_processing_3 import pca_estimate_normals
+        from CGAL.CGAL_Shape_detection import efficient_RANSAC
+    except Exception as e:  # the bench extra is optional
+        return {"not_run": f"{type(e).__name__}: {e}"}
+    from genfit.writers import write_cloud
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "temple.ply"
+        write_cloud(path, pts)
+        t0 = time.perf_counter()
+        ps = Point_set_3(str(path))
+        ps.add_normal_map()
+        pca_estimate_normals(ps, 12)
+        t1 = time.perf_counter()
+        shapes = efficient_RANSAC(ps, ps.add_int_map("shape"), planes=True, cylinders=True, epsilon=0.03,
+                                  cluster_epsilon=0.3, normal_threshold=0.9, min_points=max(200, len(pts) // 2000))
+        t2 = time.perf_counter()
+    found = []
+    for sh in shapes:
+        m = _CYL.search(sh)
+        if not m:
+            continue
+        c, a, r = (np.array(m.group(1).split(), float), np.array(m.group(2).split(), float), float(m.group(3)))
+        if abs(a[2]) < 0.9:  # not a column (lying cylinders on the platform's edges)
+            continue
+        found.append(((c + a * (5.5 - c[2]) / a[2])[:2], r))
+    return {"wall_s": t2 - t0, "normals_s": t1 - t0, "ransac_s": t2 - t1, "shapes": len(shapes),
+            **column_errors(found)}
+
+
 def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
-    rows = []
+    rows, grown, scene = [], None, None
     for n in sizes:
         pts = temple_points(n)
         rows.append({"points": n, "objective": objective_row(pts), "fit_row": fit_rows(pts, seeds),
                      "plane": planes(pts)})
         if n == max(sizes):
             grown = growth(pts)
+        if n == 1_000_000:
+            scene = {"genfit": genfit_scene(pts), "cgal": cgal_scene(pts)}
     print(f"{'points':>9} {'full ms':>8} {'grid ms':>8} {'near ms':>8} {'numpy ms':>9} {'full/grid':>9} "
           f"{'numpy/full':>10} {'near pts':>9} {'cells':>7} {'build s':>7} {'grid rel':>8}")
     for r in rows:
@@ -194,9 +284,26 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
         o3 = (f"{p['open3d_s']:>8.2f} {p['open3d_angle_deg']:>10.4f} {p['ratio_open3d_s']:>10.2f}"
               if "open3d_s" in p else p["open3d"])
         print(f"{r['points']:>9} {p['genfit_s']:>8.2f} {p['genfit_angle_deg']:>10.4f} {o3}")
+    if scene is not None:
+        print(f"\nevery column at 1M points ({scene['genfit']['columns']} columns):")
+        print(f"{'':>8} {'found':>5} {'spurious':>8} {'centre med/max mm':>18} {'radius med/max mm':>18} {'wall s':>7}")
+        for name in ("genfit", "cgal"):
+            r = scene[name]
+            if "not_run" in r:
+                print(f"{name:>8} not run: {r['not_run']}")
+                continue
+            print(f"{name:>8} {r['found']:>5} {r['spurious']:>8} "
+                  f"{r.get('centre_median_mm', float('nan')):>8.2f}/{r.get('centre_max_mm', float('nan')):<8.2f} "
+                  f"{r.get('radius_median_mm', float('nan')):>9.2f}/{r.get('radius_max_mm', float('nan')):<8.2f} "
+                  f"{r['wall_s']:>7.1f}")
+        if "wall_s" in scene["cgal"]:
+            scene["ratio_genfit_cgal_wall"] = scene["genfit"]["wall_s"] / scene["cgal"]["wall_s"]
+            print(f"genfit / CGAL wall time: {scene['ratio_genfit_cgal_wall']:.2f} (target <= 0.5; CGAL's includes "
+                  f"normals {scene['cgal']['normals_s']:.1f} s)")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak RSS of the whole benchmark: {rss:.0f} MB")
-    return {"benchmark": "temple", "sigma": SIGMA, "rows": rows, "growth": grown, "peak_rss_mb": rss}
+    return {"benchmark": "temple", "sigma": SIGMA, "rows": rows, "growth": grown, "scene": scene,
+            "peak_rss_mb": rss}
 
 
 if __name__ == "__main__":

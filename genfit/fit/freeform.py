@@ -21,6 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from genfit.diagnostics import UsageError
+from genfit.fit.objective import BATCH
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
@@ -58,7 +59,7 @@ class ModelToData:
         if len(thetas) == 0:
             return np.zeros(0)
         p, m = _pad(np.asarray(points, float))
-        k = 16 * -(-len(thetas) // 16)
+        k = BATCH * -(-len(thetas) // BATCH)
         batch = np.concatenate([thetas, np.repeat(thetas[:1], k - len(thetas), axis=0)])
         return np.asarray(self._batch(batch, p, m, self.consts))[:len(thetas)]
 
@@ -148,6 +149,8 @@ def make_model_to_data(problem: FitProblem, n_template: int, penalty: float, sur
         v = viol(theta)
         return val + jnp.where(v > 0, penalty * (1.0 + v / penalty), 0.0)
 
+    # a plain loop over the candidates: vmapped chunks (fit.objective.chunked_map) made the ridge's
+    # search 1.9x slower (the nearest-row gather batches badly)
     batch = jax.jit(lambda thetas, data, mask, c: jax.lax.map(lambda t: e(t, data, mask, c), thetas))
     return ModelToData(n_template, jax.jit(e), jax.jit(jax.grad(e)), batch,
                        jnp.asarray([penalty, cover if use_cover else 0.0], float))

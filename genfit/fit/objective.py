@@ -14,6 +14,19 @@ OBJECTIVES = ("robust", "lsq")
 FORWARD_MODE_MAX_DIM = 24
 
 
+BATCH = 16  # candidates scored side by side in one vectorised step (chunked_map)
+
+
+def chunked_map(f, thetas):
+    """f over the rows of thetas (a multiple of BATCH): a loop inside XLA over chunks of BATCH
+    candidates, each chunk vmapped. On XLA CPU a plain lax.map runs one candidate's kernel at a
+    time and a whole vmap holds every candidate's temporaries; chunks of 16 were the fastest of
+    the three for every standard model (one DE generation on 10k points, float32: a plane 12.7 ->
+    1.2 ms, a 6-step stairway 104 -> 13 ms, a box 37 -> 28 ms, a column row 4.9 -> 4.5 ms)."""
+    dim = thetas.shape[1]
+    return jax.lax.map(jax.vmap(f), thetas.reshape(-1, BATCH, dim)).reshape(-1)
+
+
 def sigma_for_noise(eps: float) -> float:
     """sigma with psi(eps) = 1/2: a point at the noise distance weighs half (paper 1)."""
     return eps / math.sqrt(math.log(2.0))
@@ -57,19 +70,18 @@ class Objective:
         return self._value(theta, p, s2, w, rho)
 
     def values(self, thetas, points, s2, rho=0.0, single: bool = False):
-        """Objective of each row of thetas in one call: a jitted lax.map over the candidates (a
-        loop inside XLA, no dispatch per candidate). On CPU it beats a Python loop of single calls
-        (90 candidates x 10k points: 7.3 ms against 21 ms) and a vmapped batch (5.4 against 7.3 ms
-        in float32).
+        """Objective of each row of thetas in one call (see chunked_map), no dispatch per
+        candidate.
         single: evaluate in float32, 2.4x faster on XLA CPU (a 96-candidate generation of an
         11-column row on 10k points: 5.6 ms against 13.4 ms); for the global search, on points
         whose coordinates float32 resolves far below sigma (see `single_ok`).
-        Batches are padded to a multiple of 16 (repeating the first row) to bound recompiles."""
+        Batches are padded to a multiple of BATCH (repeating the first row), which also bounds
+        recompiles."""
         thetas = np.asarray(thetas, float)
         if len(thetas) == 0:
             return np.zeros(0)
         p, w = _pad(points)
-        m = 16 * -(-len(thetas) // 16)
+        m = BATCH * -(-len(thetas) // BATCH)
         batch = np.concatenate([thetas, np.repeat(thetas[:1], m - len(thetas), axis=0)])
         if single:
             f = np.float32
@@ -133,7 +145,7 @@ def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
     # mode here (185k points: 31 ms against 60 ms), reverse mode's many n-sized temporaries cost
     value = jax.jit(f)
     grad = jax.jit(jax.jacfwd(f) if problem.spec.dim <= FORWARD_MODE_MAX_DIM else jax.grad(f))
-    batch = jax.jit(lambda thetas, *a: jax.lax.map(lambda t: f(t, *a), thetas))
+    batch = jax.jit(lambda thetas, *a: chunked_map(lambda t: f(t, *a), thetas))
     # not jax.value_and_grad: on XLA CPU its fused program returned NaN gradients for some point
     # counts (a stairway, 27,555 padded points) where jit(grad) is finite; one more forward pass
     return Objective(kind, value, lambda *a: (value(*a), grad(*a)), batch)
