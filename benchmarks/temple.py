@@ -243,7 +243,8 @@ def cgal_scene(pts: np.ndarray) -> dict:
         m = _CYL.search(sh)
         if not m:
             continue
-        c, a, r = (np.array(m.group(1).split(), float), np.array(m.group(2).split(), float), float(m.group(3)))
+        c, a, r = (np.array(m.group(1).replace(",", " ").split(), float),
+                   np.array(m.group(2).replace(",", " ").split(), float), float(m.group(3)))
         if abs(a[2]) < 0.9:  # not a column (lying cylinders on the platform's edges)
             continue
         found.append(((c + a * (5.5 - c[2]) / a[2])[:2], r))

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,7 @@ from genfit.result import FitResult, Instance
 
 INLIER_SIGMAS = 2.5  # a point within 2.5 sigma (about 3 noise levels) of the surface is an inlier
 MAX_PLANES_OUT = 3   # degenerate candidates (fit.degenerate) replaced by a new search, per instance
+POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
 
 
 @dataclass
@@ -131,15 +133,19 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         v = float(obj.value(theta, near, sigma_f ** 2, rho, size))
         return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
 
-    for cand in distinct(pop, en, lo, hi, cfg.candidates):
+    def candidate(cand):
         theta = stages(_improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible, rho_sub))
         # once polished, the parts sit where a move can extend them exactly: try the moves again
         moved = _improve_integers(obj, moves, theta, sub, s2_de, feasible, rho_sub)
         if not np.array_equal(moved, theta):
             theta = stages(moved)
-        v = score(theta, psub, rho_p)
-        if v < best_v:
-            best, best_v = theta, v
+        return theta, score(theta, psub, rho_p)
+    # the candidates are independent: two threads polish them side by side (XLA releases the GIL
+    # while it evaluates), and the first best wins whatever the scheduling
+    with ThreadPoolExecutor(max_workers=POLISH_THREADS) as ex:
+        for theta, v in ex.map(candidate, distinct(pop, en, lo, hi, cfg.candidates)):
+            if v < best_v:
+                best, best_v = theta, v
     size = len(psub)
     if len(psub) < len(points):
         near = grid.near(_dist(problem, best), 6 * sigma_f).points if grid else _near(problem, best, points, 6 * sigma_f)
