@@ -169,19 +169,21 @@ def planes(pts: np.ndarray) -> dict:
     return out
 
 
-def true_columns() -> np.ndarray:
-    """(28, 2): the temple's column centres."""
+def true_columns(rows=None) -> np.ndarray:
+    """(k, 2): the centres of the columns of `rows` (names of ROWS; all 28 by default)."""
     out = []
-    for a, b, n in ROWS.values():
+    for name, (a, b, n) in ROWS.items():
+        if rows is not None and name not in rows:
+            continue
         a, b = np.asarray(a, float), np.asarray(b, float)
         out += [a + i / max(n - 1, 1) * (b - a) for i in range(n)]
     return np.asarray(out)
 
 
-def column_errors(found: list[tuple[np.ndarray, float]], match: float = 0.2) -> dict:
-    """found: (centre xy, radius) per reported column; each true column takes its nearest report
-    within `match` m; reports matching no column are spurious."""
-    cols = true_columns()
+def column_errors(found: list[tuple[np.ndarray, float]], match: float = 0.2, cols=None) -> dict:
+    """found: (centre xy, radius) per reported column; each true column (cols, default all 28)
+    takes its nearest report within `match` m; reports matching no column are spurious."""
+    cols = true_columns() if cols is None else cols
     used, centre, radius = set(), [], []
     for c in cols:
         d = [float(np.linalg.norm(xy - c)) for xy, _ in found]
@@ -199,18 +201,21 @@ def column_errors(found: list[tuple[np.ndarray, float]], match: float = 0.2) -> 
     return out
 
 
-def genfit_scene(pts: np.ndarray) -> dict:
+def genfit_scene(pts: np.ndarray, cols=None, noise=None) -> dict:
     pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[1.5], height=[8.0]))
     t = time.perf_counter()
-    res = fit(pb, Cloud(pts, "synthetic temple", "", len(pts), 0), FitConfig(seed=0, instances="auto"))
+    res = fit(pb, Cloud(pts, "synthetic temple", "", len(pts), 0), FitConfig(seed=0, instances="auto", noise=noise))
     wall = time.perf_counter() - t
     found = []
     for inst in res.instances:
         p = inst.params
         f, l, k = np.array(p["first"]), np.array(p["last"]), int(p["count"])
         found += [(f + i / max(k - 1, 1) * (l - f), p["radius"]) for i in range(k)]
-    return {"wall_s": wall, "rows": len(res.instances), "counts": [int(i.params["count"]) for i in res.instances],
-            **column_errors(found)}
+    rows = [{"count": int(i.params["count"]), "first": i.params["first"], "last": i.params["last"],
+             "radius": i.params["radius"], "inliers": i.inliers} for i in res.instances]
+    return {"wall_s": wall, "rows": len(res.instances), "counts": [r["count"] for r in rows], "instances": rows,
+            "auto_stop": res.settings.get("auto_stop"), "noise_m": res.objective["noise"],
+            **column_errors(found, cols=cols)}
 
 
 _CYL = re.compile(r"cylinder center: \(([^)]*)\) axis: \(([^)]*)\) radius:\s*([-0-9.e+]+)")
