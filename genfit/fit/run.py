@@ -24,6 +24,11 @@ from genfit.result import FitResult, Instance
 INLIER_SIGMAS = 2.5  # a point within 2.5 sigma (about 3 noise levels) of the surface is an inlier
 MAX_PLANES_OUT = 3   # degenerate candidates (fit.degenerate) replaced by a new search, per instance
 POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
+SHELL = 4.0          # --instances auto: the background is counted from 1 to SHELL inlier distances out
+AUTO_RULE = (f"an instance is kept while its inliers >= 2 c + 5 sqrt(c), both for c = chance (the points left, "
+             f"spread evenly over their box, within the inlier distance of its surface) and for c = background "
+             f"(the points 1 to {SHELL:g} inlier distances from its surface, / {SHELL - 1:g}: what the "
+             f"surroundings put in a band of the inliers' width)")
 
 
 @dataclass
@@ -260,6 +265,18 @@ class _Pool:
         self._remove(nr.index[inl])
         return inst
 
+    def background(self, problem: FitProblem, theta, t: float) -> float:
+        """Points 1 to SHELL distances t from the model, scaled to a band of width 2 t: what its
+        surroundings would put among its inliers. A real surface stands out of it (a column of the
+        Theseus-like temple: 12x); fat columns spanning the temple, whose inliers are outliers and
+        rings on the platform and the roof, do not (1.3-1.8x)."""
+        if self.grid is None:
+            d = np.asarray(problem.distance(theta, self.points))
+            n = int(np.count_nonzero((d >= t) & (d < SHELL * t)))
+        else:
+            n = int(np.count_nonzero(self.grid.near(_dist(problem, theta), SHELL * t).d >= t))
+        return n / (SHELL - 1)
+
     def describe(self) -> dict | None:
         g = self.grid
         return None if g is None else {"cell_m": g.h, "cells": g.n_cells, "rule": "cells whose centre lies "
@@ -302,9 +319,13 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         for attempt in range(MAX_PLANES_OUT + 1):
             thr = INLIER_SIGMAS * run["sigma"]
             near = pool.near_mask(problem, run["theta"], thr)
+            n_in = int(near.sum())
             chance = chance_inliers(problem, run["theta"], remaining, thr)
-            by_chance = cfg.instances == "auto" and near.sum() < 2 * chance + 5 * math.sqrt(chance)
-            rejected = near.sum() < cfg.min_inliers or by_chance
+            auto = cfg.instances == "auto"
+            background = pool.background(problem, run["theta"], thr) if auto else 0.0
+            by_chance = auto and n_in < 2 * chance + 5 * math.sqrt(chance)
+            by_background = auto and n_in < 2 * background + 5 * math.sqrt(background)
+            rejected = n_in < cfg.min_inliers or by_chance or by_background
             # a curved candidate lying on a big plane (a roller on a table): see fit.degenerate
             piece = None if rejected or attempt == MAX_PLANES_OUT or not has_curved_parts(problem.parts(run["theta"])) \
                 else plane_piece(remaining, near, thr)
@@ -326,11 +347,13 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         if rejected:
             if idx == 0:
                 why = (f"hardly more than the {chance:.0f} that points spread evenly over the scan's box would put "
-                       "within the same distance" if by_chance else "")
+                        "within the same distance" if by_chance else
+                        f"hardly more than the {background:.0f} that the points around it would put there"
+                        if by_background else "")
                 raise FitFailure(f"no instance of {problem.model} found: the best candidate explains only "
                                  f"{int(near.sum())} points within {thr * 1000:.1f} mm" + (f", {why}" if why else ""),
                                  file=cloud.path, hint="check --noise, the units of the cloud, or narrow --bound")
-            stop = {"instance": idx, "inliers": int(near.sum()), "chance": chance}
+            stop = {"instance": idx, "inliers": n_in, "chance": chance, "background": background}
             break
         inst = pool.take_instance(problem, run["theta"], eps, run["sigma"], idx)
         instances.append(inst)
@@ -351,7 +374,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     return FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
                      settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample,
                                "grid_culling": pool.describe(),
-                               **({"auto_stop": {**stop, "rule": "inliers < 2 chance + 5 sqrt(chance)"}}
+                               **({"auto_stop": {**stop, "rule": AUTO_RULE}}
                                   if stop and cfg.instances == "auto" else {}),
                                **({"planes_taken_out": {"rule": PLANE_RULE, "planes": planes_out}}
                                   if planes_out else {})})
