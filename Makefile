@@ -23,7 +23,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/pip install -q -e '.[bench]' || for peer in open3d cgal; do \
+	$(BIN)/pip install -q -e '.[bench]' || for peer in open3d cgal pyransac3d; do \
 	    $(BIN)/pip install -q $$peer || echo "peer $$peer not installed: its rows are skipped"; done
 	$(BIN)/python benchmarks/run_all.py
 

@@ -14,6 +14,11 @@ N = 100k, 1M, 2M points, with peers in the same run on the same cloud:
   plane     : the dominant plane, genfit `stdlib:plane --noise 0.01` against Open3D's RANSAC
               `segment_plane(0.03, 3, 1000)` (bench extra; skipped when Open3D is missing):
               wall time and angle from +z (every large face of the temple is horizontal)
+  column    : at 1M points, one column cropped (the north row's middle: points within 1 m of its
+              axis, z 1.5-9.5 m): genfit `stdlib:cylinder` from its own bounds, pyransac3d
+              `Cylinder` (bench extra; thresh 3 cm, 1000 iterations) and scipy `least_squares`
+              (soft_l1, f_scale 2 cm) from a rough start (5 cm off, radius 0.45 m): centre error
+              at mid-height, radius error, time
   scene     : at 1M points, every column: genfit `stdlib:column_row --instances auto` (base and
               height set) against CGAL's Efficient RANSAC (bench extra: `cgal`; normals by PCA
               over 12 neighbours, which it needs, then planes and cylinders at epsilon 3 cm):
@@ -257,8 +262,58 @@ def cgal_scene(pts: np.ndarray) -> dict:
             **column_errors(found)}
 
 
+COLUMN = np.array([0.0, 7.5])  # the north row's middle column
+
+
+def _axis_errors(point, axis, radius) -> tuple[float, float]:
+    """Centre error at mid-height (z = 5.5 m) and radius error (m) of a fitted axis."""
+    point, axis = np.asarray(point, float), np.asarray(axis, float)
+    if abs(axis[2]) < 1e-9:
+        return float("inf"), abs(radius - 0.4)
+    at = point + axis * (5.5 - point[2]) / axis[2]
+    return float(np.linalg.norm(at[:2] - COLUMN)), abs(float(radius) - 0.4)
+
+
+def one_column(pts: np.ndarray) -> dict:
+    crop = pts[(np.linalg.norm(pts[:, :2] - COLUMN, axis=1) < 1.0) & (pts[:, 2] > 1.5) & (pts[:, 2] < 9.5)]
+    out = {"points": len(crop)}
+    pb = compile_problem(load_model("stdlib:cylinder"), ScanInfo.of(crop))
+    t = time.perf_counter()
+    res = fit(pb, Cloud(crop, "one column", "", len(crop), 0), FitConfig(noise=0.01, seed=0))
+    dt = time.perf_counter() - t
+    prim = res.instances[0].parts[0]["primitive"]
+    ce, re_ = _axis_errors(prim["base"], prim["axis"], prim["radius"])
+    out["genfit"] = {"s": dt, "centre_mm": ce * 1e3, "radius_mm": re_ * 1e3}
+    try:
+        import pyransac3d
+        t = time.perf_counter()
+        r = pyransac3d.Cylinder().fit(crop, thresh=0.03, maxIteration=1000)
+        dt = time.perf_counter() - t
+        centre, axis, radius = (getattr(r, "center", None), getattr(r, "axis", None), getattr(r, "radius", None))
+        if centre is None:  # older releases return a tuple
+            centre, axis, radius = r[0], r[1], r[2]
+        ce, re_ = _axis_errors(centre, axis, radius)
+        out["pyransac3d"] = {"s": dt, "centre_mm": ce * 1e3, "radius_mm": re_ * 1e3}
+    except Exception as e:  # the bench extra is optional
+        out["pyransac3d"] = {"not_run": f"{type(e).__name__}: {e}"}
+    from scipy.optimize import least_squares
+
+    def resid(x):
+        c, a = np.array([x[0], x[1], 0.0]), np.array([x[2], x[3], 1.0])
+        a = a / np.linalg.norm(a)
+        d = crop - c
+        return np.linalg.norm(d - (d @ a)[:, None] * a, axis=1) - x[4]
+    t = time.perf_counter()
+    sol = least_squares(resid, [COLUMN[0] + 0.05, COLUMN[1] - 0.05, 0.0, 0.0, 0.45], loss="soft_l1", f_scale=0.02)
+    dt = time.perf_counter() - t
+    a = np.array([sol.x[2], sol.x[3], 1.0])
+    ce, re_ = _axis_errors([sol.x[0], sol.x[1], 0.0], a / np.linalg.norm(a), sol.x[4])
+    out["least_squares"] = {"s": dt, "centre_mm": ce * 1e3, "radius_mm": re_ * 1e3}
+    return out
+
+
 def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
-    rows, grown, scene = [], None, None
+    rows, grown, scene, column = [], None, None, None
     for n in sizes:
         pts = temple_points(n)
         rows.append({"points": n, "objective": objective_row(pts), "fit_row": fit_rows(pts, seeds),
@@ -267,6 +322,7 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
             grown = growth(pts)
         if n == 1_000_000:
             scene = {"genfit": genfit_scene(pts), "cgal": cgal_scene(pts)}
+            column = one_column(pts)
     print(f"{'points':>9} {'full ms':>8} {'grid ms':>8} {'near ms':>8} {'numpy ms':>9} {'full/grid':>9} "
           f"{'numpy/full':>10} {'near pts':>9} {'cells':>7} {'build s':>7} {'grid rel':>8}")
     for r in rows:
@@ -306,10 +362,16 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
             scene["ratio_genfit_cgal_wall"] = scene["genfit"]["wall_s"] / scene["cgal"]["wall_s"]
             print(f"genfit / CGAL wall time: {scene['ratio_genfit_cgal_wall']:.2f} (target <= 0.5; CGAL's includes "
                   f"normals {scene['cgal']['normals_s']:.1f} s)")
+    if column is not None:
+        print(f"\none column at 1M points ({column['points']} points in the crop):")
+        for name in ("genfit", "pyransac3d", "least_squares"):
+            r = column[name]
+            print(f"{name:>14} " + (f"not run: {r['not_run']}" if "not_run" in r else
+                                    f"centre {r['centre_mm']:8.2f} mm, radius {r['radius_mm']:8.2f} mm, {r['s']:.2f} s"))
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak RSS of the whole benchmark: {rss:.0f} MB")
     return {"benchmark": "temple", "sigma": SIGMA, "rows": rows, "growth": grown, "scene": scene,
-            "peak_rss_mb": rss}
+            "column": column, "peak_rss_mb": rss}
 
 
 if __name__ == "__main__":
