@@ -51,3 +51,27 @@ def test_strata_split_the_widest_count():
     assert any(a <= 11 <= b for a, b in ranges) and len(parts) == 4
     assert all(np.array_equal(a[1:], lo[1:]) and np.array_equal(b[1:], hi[1:]) for a, b in parts)
     assert len(strata_of(np.array([0.0]), np.array([3.0]), np.array([True]), 4)) == 1  # too narrow to split
+
+
+def test_an_unsupported_end_column_is_pruned_and_a_supported_one_kept():
+    """fit.run._prune: a row's end column without data of its own (the objective can keep one
+    standing at a platform's edge for its rim points) is taken off; the other columns stay."""
+    from genfit.fit.moves import IntegerMoves
+    from genfit.fit.objective import make_objective, sigma_for_noise
+    from genfit.fit.run import _prune
+    pb = _row_problem()
+    pts = scan_of("stdlib:column_row", dict(count=[4], first=[0.0, 0.0], last=[6.0, 0.0], radius=[0.3],
+                                            base=[0.0], height=[4.0]), 20000, 0.003, 0.0, 0)
+    lo, hi = pb.spec.bounds()
+    integ = pb.spec.integrality()
+    obj, mv = make_objective(pb), IntegerMoves(pb, lo, hi, integ)
+    sigma = sigma_for_noise(0.003)
+    extra = np.array([5, 0.0, 0.0, 8.0, 0.0, 0.3])  # a fifth column at x = 8, where there is no data
+    near = pts[np.asarray(pb.distance(extra, pts)) < 6 * sigma]
+    out, pruned = _prune(pb, obj, mv, extra, near, sigma, lo, hi, integ, 0)
+    assert pruned == ["column[4]"]
+    assert int(round(out[0])) == 4
+    np.testing.assert_allclose(out[1:5], [0.0, 0.0, 6.0, 0.0], atol=2e-3)
+    truth = np.array([4, 0.0, 0.0, 6.0, 0.0, 0.3])
+    kept, none = _prune(pb, obj, mv, truth, near, sigma, lo, hi, integ, 0)
+    assert none == [] and np.array_equal(kept, truth)

@@ -92,3 +92,39 @@ class IntegerMoves:
         out = cand.copy()
         out[cont] = r.x
         return out
+
+
+WEAK = 0.1  # an end part with under this share of its siblings' median support is pruned
+
+
+def weak_end(labels: list[str], active: np.ndarray, support: np.ndarray) -> int | None:
+    """Index of an active end part `name[k]` (the lowest or highest active k of its name, with at
+    least 3 active siblings) whose support (inliers on that part) is below WEAK x the median of
+    its name's active parts; None when every end is supported."""
+    groups: dict[str, list[tuple[int, int]]] = {}
+    for i, lab in enumerate(labels):
+        m = _INDEX.match(lab)
+        if m and active[i]:
+            groups.setdefault(m.group(1), []).append((int(m.group(2)), i))
+    for parts in groups.values():
+        if len(parts) < 3:
+            continue
+        parts.sort()
+        med = float(np.median([support[i] for _, i in parts]))
+        for _, i in (parts[0], parts[-1]):
+            if support[i] < WEAK * med:
+                return i
+    return None
+
+
+def without_part(moves: IntegerMoves, theta: np.ndarray, part: int, tol: float) -> np.ndarray | None:
+    """The neighbour (moves.neighbours) with one active part fewer in which no part stands where
+    `part` stood (within tol, m): the row shrunk at that end, the others kept in place."""
+    t_old, m_old = (np.asarray(v) for v in moves.frames(theta))
+    for cand in moves.neighbours(theta):
+        t_new, m_new = (np.asarray(v) for v in moves.frames(cand))
+        if m_new.sum() != m_old.sum() - 1:
+            continue
+        if np.all(np.linalg.norm(t_new[m_new] - t_old[part], axis=1) > tol):
+            return cand
+    return None
