@@ -176,9 +176,16 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             "search_s": t1 - t0, "polish_s": t2 - t1, "history": history}
 
 
+SUPPORT_POINTS = 20000  # part support is judged on at most this many of the near points
+
+
 def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np.ndarray:
-    """Inliers (within t) of each part, each point counted for its nearest part."""
+    """Inliers (within t) of each part, each point counted for its nearest part; on a fixed
+    random subsample of SUPPORT_POINTS when there are more (one compiled size, and the shares
+    are what the rule compares)."""
     from genfit.fit.grid import _padded
+    if len(points) > SUPPORT_POINTS:
+        points = points[np.random.default_rng(0).choice(len(points), SUPPORT_POINTS, replace=False)]
     d2 = _padded(lambda q: problem.part_sqdistance(theta, q).T, points)  # (n, n_parts)
     k = np.argmin(d2, axis=1)
     ok = d2[np.arange(len(k)), k] < t * t
