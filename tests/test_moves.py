@@ -54,11 +54,12 @@ def test_strata_split_the_widest_count():
 
 
 def test_an_unsupported_end_column_is_pruned_and_a_supported_one_kept():
-    """fit.run._prune: a row's end column without data of its own (the objective can keep one
+    """fit.support.prune: a row's end column without data of its own (the objective can keep one
     standing at a platform's edge for its rim points) is taken off; the other columns stay."""
     from genfit.fit.moves import IntegerMoves
     from genfit.fit.objective import make_objective, sigma_for_noise
-    from genfit.fit.run import _prune
+    from genfit.fit.run import INLIER_SIGMAS
+    from genfit.fit.support import prune
     pb = _row_problem()
     pts = scan_of("stdlib:column_row", dict(count=[4], first=[0.0, 0.0], last=[6.0, 0.0], radius=[0.3],
                                             base=[0.0], height=[4.0]), 20000, 0.003, 0.0, 0)
@@ -68,10 +69,10 @@ def test_an_unsupported_end_column_is_pruned_and_a_supported_one_kept():
     sigma = sigma_for_noise(0.003)
     extra = np.array([5, 0.0, 0.0, 8.0, 0.0, 0.3])  # a fifth column at x = 8, where there is no data
     near = pts[np.asarray(pb.distance(extra, pts)) < 6 * sigma]
-    out, pruned = _prune(pb, obj, mv, extra, near, sigma, lo, hi, integ, 0)
+    out, pruned = prune(pb, obj, mv, extra, near, sigma, INLIER_SIGMAS * sigma, lo, hi, integ, 0)
     assert pruned == ["column[4]"]
     assert int(round(out[0])) == 4
     np.testing.assert_allclose(out[1:5], [0.0, 0.0, 6.0, 0.0], atol=2e-3)
     truth = np.array([4, 0.0, 0.0, 6.0, 0.0, 0.3])
-    kept, none = _prune(pb, obj, mv, truth, near, sigma, lo, hi, integ, 0)
+    kept, none = prune(pb, obj, mv, truth, near, sigma, INLIER_SIGMAS * sigma, lo, hi, integ, 0)
     assert none == [] and np.array_equal(kept, truth)

@@ -14,9 +14,10 @@ from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import background_density, box_volume, make_objective, sigma_for_noise, single_ok
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
-from genfit.fit.moves import IntegerMoves, weak_end, without_part
+from genfit.fit.moves import IntegerMoves
 from genfit.fit.polish import polish
 from genfit.fit.search import anneal_search, distinct
+from genfit.fit.support import prune
 from genfit.fit.uncertainty import standard_errors
 from genfit.problem import FitProblem
 from genfit.result import FitResult, Instance
@@ -162,7 +163,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     else:
         near = _near(problem, best, points, 6 * sigma_f)
     if len(near):
-        best, pruned = _prune(problem, obj, moves, best, near, sigma_f, lo, hi, integ, size)
+        best, pruned = prune(problem, obj, moves, best, near, sigma_f, INLIER_SIGMAS * sigma_f, lo, hi, integ, size)
         if pruned:
             history.append({"stage": "pruned", "parts": pruned})
     if grid is not None:  # the points beyond 6 sigma count 1 each (to within exp(-36))
@@ -174,46 +175,6 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,
             "search_s": t1 - t0, "polish_s": t2 - t1, "history": history}
-
-
-SUPPORT_POINTS = 20000  # part support is judged on at most this many of the near points
-
-
-def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np.ndarray:
-    """Inliers (within t) of each part, each point counted for its nearest part; on a fixed
-    random subsample of SUPPORT_POINTS when there are more (one compiled size, and the shares
-    are what the rule compares)."""
-    from genfit.fit.grid import _padded
-    if len(points) > SUPPORT_POINTS:
-        points = points[np.random.default_rng(0).choice(len(points), SUPPORT_POINTS, replace=False)]
-    d2 = _padded(lambda q: problem.part_sqdistance(theta, q).T, points)  # (n, n_parts)
-    k = np.argmin(d2, axis=1)
-    ok = d2[np.arange(len(k)), k] < t * t
-    return np.bincount(k[ok], minlength=d2.shape[1])
-
-
-def _prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray, sigma: float, lo, hi,
-           integ, size: int, max_parts: int = 3) -> tuple[np.ndarray, list[str]]:
-    """Repeated parts at a row's end with hardly any data of their own (under moves.WEAK of their
-    siblings' median inliers) are taken off and the rest polished again. The objective can prefer
-    them: an open tube standing at a platform's edge collects the platform's and the roof's points
-    along its two rims (~100-200 at 2M points) and costs only the area prior."""
-    pruned: list[str] = []
-    if not moves.ok:
-        return theta, pruned
-    tol = 1e-3 * float(np.linalg.norm(near.max(0) - near.min(0)))
-    for _ in range(max_parts):
-        sup = part_support(problem, theta, near, INLIER_SIGMAS * sigma)
-        active = np.asarray(problem.part_frames(theta)[1])
-        weak = weak_end(problem.part_labels, active, sup)
-        if weak is None:
-            break
-        cand = without_part(moves, theta, weak, tol)
-        if cand is None:
-            break
-        pruned.append(problem.part_labels[weak])
-        theta, _ = polish(obj, cand, near, sigma ** 2, lo, hi, integ, rho=0.0, size=size)
-    return theta, pruned
 
 
 def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasible, rho: float = 0.0,

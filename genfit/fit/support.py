@@ -1,0 +1,49 @@
+"""Support of the parts of one instance: a repeated part at a row's end with hardly any data of its
+own is taken off (`prune`), whatever the objective says of it."""
+from __future__ import annotations
+
+import numpy as np
+
+from genfit.fit.grid import _padded
+from genfit.fit.moves import IntegerMoves, weak_end, without_part
+from genfit.fit.polish import polish
+from genfit.problem import FitProblem
+
+SUPPORT_POINTS = 20000  # part support is judged on at most this many of the near points
+
+
+def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np.ndarray:
+    """Inliers (within t) of each part, each point counted for its nearest part; on a fixed
+    random subsample of SUPPORT_POINTS when there are more (one compiled size, and the shares
+    are what the rule compares)."""
+    if len(points) > SUPPORT_POINTS:
+        points = points[np.random.default_rng(0).choice(len(points), SUPPORT_POINTS, replace=False)]
+    d2 = _padded(lambda q: problem.part_sqdistance(theta, q).T, points)  # (n, n_parts)
+    k = np.argmin(d2, axis=1)
+    ok = d2[np.arange(len(k)), k] < t * t
+    return np.bincount(k[ok], minlength=d2.shape[1])
+
+
+def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray, sigma: float, t: float,
+          lo, hi, integ, size: int, max_parts: int = 3) -> tuple[np.ndarray, list[str]]:
+    """Repeated parts at a row's end with hardly any data of their own (under moves.WEAK of their
+    siblings' median inliers within t, the inlier distance) are taken off and the rest polished
+    again at sigma. The objective can prefer them: an open tube standing at a platform's edge
+    collects the platform's and the roof's points along its two rims (~100-200 at 2M points) and
+    costs only the area prior."""
+    pruned: list[str] = []
+    if not moves.ok:
+        return theta, pruned
+    tol = 1e-3 * float(np.linalg.norm(near.max(0) - near.min(0)))
+    for _ in range(max_parts):
+        sup = part_support(problem, theta, near, t)
+        active = np.asarray(problem.part_frames(theta)[1])
+        weak = weak_end(problem.part_labels, active, sup)
+        if weak is None:
+            break
+        cand = without_part(moves, theta, weak, tol)
+        if cand is None:
+            break
+        pruned.append(problem.part_labels[weak])
+        theta, _ = polish(obj, cand, near, sigma ** 2, lo, hi, integ, rho=0.0, size=size)
+    return theta, pruned
