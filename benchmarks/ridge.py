@@ -24,7 +24,9 @@ from scipy.spatial.transform import Rotation
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _common import load_example, write_result  # noqa: E402
+sys.path.insert(0, str(HERE.parent))  # examples/
+from _common import write_result  # noqa: E402
+from examples import load_example  # noqa: E402
 
 TOL = {"w_mm": 0.05, "h_mm": 0.05, "position_mm": 0.1, "rotation_deg": 0.2}
 

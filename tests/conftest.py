@@ -10,17 +10,6 @@ import numpy as np
 import pytest
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-
-
-def load_example(name: str):
-    """examples/NAME/generate.py as a module named NAME_generate: every example's script is
-    called generate.py, so a plain import would give whichever was loaded first."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location(f"{name}_generate", EXAMPLES / name / "generate.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def scan_of(model: str, truth: dict, n: int, noise: float, outliers: float, seed: int):

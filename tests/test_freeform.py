@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 
 from genfit.compiler import bspline as B
 from genfit.jaxcfg import jnp
-from tests.conftest import load_example, run_cli
+from examples import load_example
+from tests.conftest import run_cli
 
 
 

@@ -59,7 +59,7 @@ def test_removed_points_are_left_out():
     want = set(np.flatnonzero(d < 0.03).tolist()) - set(gone.tolist())
     assert set(nr.index.tolist()) == want
     assert nr.n_far == len(pts) - 5000 - len(want)
-    assert len(grid.alive_points()) == len(pts) - 5000
+    assert grid.n_alive == len(pts) - 5000
 
 
 def test_culled_fit_equals_full_scan_fit():

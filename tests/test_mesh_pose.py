@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from tests.conftest import load_example, run_cli
+from examples import load_example
+from tests.conftest import run_cli
 
 
 

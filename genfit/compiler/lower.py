@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import difflib
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -300,11 +301,10 @@ def _traced_once(model_parts):
 
 def _in_dtype(q, dt):
     """The part's arrays in the points' precision (float32 for the global search's candidates)."""
-    import dataclasses
     if dt == jnp.float64:
         return q
     f = {k: jnp.asarray(getattr(q, k), dt) for k in ("R", "t", "p", "t0", "dt", "start", "stop") if hasattr(q, k)}
-    return dataclasses.replace(q, **f)
+    return replace(q, **f)
 
 
 def to_local(points, t, R):

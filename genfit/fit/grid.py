@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from genfit.fit.objective import padded_size
+from genfit.fit.objective import pad_points
 
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
 MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would cost more than they save
@@ -103,25 +103,16 @@ class CellGrid:
         """The alive points within `cut` of the model whose unsigned distance function is
         `distance(points (m, 3)) -> (m,)`; it is called on the cells' centres, then on the points
         of the cells kept."""
-        pos = self.candidates(_padded(distance, self.centres), cut)
+        pos = self.candidates(padded_call(distance, self.centres), cut)
         pts = self.sorted[pos]
-        d = _padded(distance, pts)
+        d = padded_call(distance, pts)
         ok = d < cut
         return Near(pts[ok], d[ok], self.order[pos[ok]], self.n_alive - int(ok.sum()))
 
-    def alive_points(self) -> np.ndarray:
-        """The points not removed, in the cloud's order."""
-        mask = np.zeros(len(self.order), bool)
-        mask[self.order[self.alive]] = True
-        return self.points[mask]
 
-
-def _padded(distance, pts: np.ndarray) -> np.ndarray:
-    """distance over pts padded to objective.padded_size (repeating the first row), so the
-    changing sets of successive calls share a few compiled programs."""
-    n = len(pts)
-    if n == 0:
+def padded_call(f, pts: np.ndarray) -> np.ndarray:
+    """f over pts padded to objective.padded_size (repeating the first row), so the changing
+    sets of successive calls share a few compiled programs; the padding's rows are dropped."""
+    if len(pts) == 0:
         return np.zeros(0)
-    m = padded_size(n)
-    q = np.concatenate([pts, np.repeat(pts[:1], m - n, axis=0)]) if m > n else pts
-    return np.asarray(distance(q))[:n]
+    return np.asarray(f(pad_points(pts)[0]))[:len(pts)]

@@ -16,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from genfit.fit.freeform import TEMPLATE_SAMPLES, data_surface, make_model_to_data, time_one
+from genfit.fit.objective import robust_sum
 from genfit.fit.polish import polish
 from genfit.fit.search import _feasible_init, anneal_search, distinct
 from genfit.jaxcfg import jax, jnp
@@ -196,7 +197,7 @@ class _WarmRobust:
 
         def f(theta, points, uv, s2, w):
             v = viol(theta)
-            return jnp.sum(w * -jnp.expm1(-problem.sqdistance_warm(theta, points, uv) / s2)) + \
+            return robust_sum(problem.sqdistance_warm(theta, points, uv), s2, w) + \
                 jnp.where(v > 0, jnp.sum(w) * (1 + v), 0.0)
         self._v = jax.jit(f)
         self._vg = jax.jit(jax.value_and_grad(f))
@@ -221,7 +222,10 @@ class _WarmRobust:
         return self._vg(jnp.asarray(theta, float), points, self.uv, s2, self.w)
 
 
-def _slide(problem: FitProblem, theta, pts, s2: float, lo, hi, w=None, steps: int = 8):
+_robust_exact = jax.jit(robust_sum)  # paper 1's sum over a region's exact distances
+
+
+def _slide(problem: FitProblem, theta, pts, w, s2: float, lo, hi, steps: int = 8):
     """The template moved along its longest axis by up to 10% of its length, in `steps` steps
     each way, keeping the best start for the polish. Along a ridge only its faded ends tell the
     position, and a wide sigma blurs them: a polish alone can stop a millimetre off. Each shift
@@ -239,19 +243,8 @@ def _slide(problem: FitProblem, theta, pts, s2: float, lo, hi, w=None, steps: in
     cands = np.repeat(np.asarray(theta, float)[None], len(shifts), axis=0)
     cands[:, k:k + 3] += shifts[:, None] * axis[None, :]
     cands = np.clip(cands, lo, hi)
-    f = [float(_robust_exact(problem, jnp.asarray(c_, float), pts, s2, w)) for c_ in cands]
+    f = [float(_robust_exact(problem.sqdistance(jnp.asarray(x, float), pts), s2, w)) for x in cands]
     return cands[int(np.argmin(f))]
-
-
-@jax.jit
-def _robust_sum(d2, w, s2):
-    return jnp.sum(w * -jnp.expm1(-d2 / s2))
-
-
-def _robust_exact(problem: FitProblem, theta, pts, s2: float, w=None):
-    """Paper 1's sum over the (padded) region with exact distances; w: the padding's mask."""
-    d2 = problem.sqdistance(theta, pts)
-    return _robust_sum(d2, jnp.ones(d2.shape[0]) if w is None else w, s2)
 
 
 def warm_errors(problem: FitProblem, theta, points: np.ndarray, sigma: float):
@@ -309,10 +302,10 @@ def polish_data_to_model(problem: FitProblem, theta, points: np.ndarray, sigma: 
 
     for s in (16 * sigma, 4 * sigma, sigma):
         if s < 16 * sigma:
-            theta = _slide(problem, theta, pts, s * s, lo, hi, obj.w)
+            theta = _slide(problem, theta, pts, obj.w, s * s, lo, hi)
         theta = stage(theta, s)
     f = final(theta)
-    moved = _slide(problem, theta, pts, sigma * sigma, lo, hi, obj.w)
+    moved = _slide(problem, theta, pts, obj.w, sigma * sigma, lo, hi)
     if not np.array_equal(moved, theta):
         other = stage(moved, sigma)
         f_other = final(other)

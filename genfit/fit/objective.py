@@ -27,6 +27,11 @@ def chunked_map(f, thetas):
     return jax.lax.map(jax.vmap(f), thetas.reshape(-1, BATCH, dim)).reshape(-1)
 
 
+def robust_sum(d2, s2, w):
+    """Paper 1's sum of 1 - exp(-d^2 / sigma^2) over points with weights w (0: padding)."""
+    return jnp.sum(w * -jnp.expm1(-d2 / s2))
+
+
 def sigma_for_noise(eps: float) -> float:
     """sigma with psi(eps) = 1/2: a point at the noise distance weighs half (paper 1)."""
     return eps / math.sqrt(math.log(2.0))
@@ -40,7 +45,9 @@ def padded_size(n: int) -> int:
     return int(math.ceil(2 ** (math.ceil(4 * math.log2(n)) / 4)))
 
 
-def _pad(points, size: int = 0):
+def pad_points(points, size: int = 0):
+    """(points padded to padded_size (at least that of size) by repeating the first, weights:
+    1 for the real points, 0 for the padding)."""
     points = np.asarray(points, float)
     n = len(points)
     m = max(padded_size(n), padded_size(size) if size else 0)
@@ -66,7 +73,7 @@ class Objective:
     def value(self, theta, points, s2, rho=0.0, size: int = 0):
         """size: pad to at least padded_size(size), so that changing subsets of one pool share a
         compiled program (each new shape costs a trace, ~0.2 s)."""
-        p, w = _pad(points, size)
+        p, w = pad_points(points, size)
         return self._value(theta, p, s2, w, rho)
 
     def values(self, thetas, points, s2, rho=0.0, single: bool = False):
@@ -80,7 +87,7 @@ class Objective:
         thetas = np.asarray(thetas, float)
         if len(thetas) == 0:
             return np.zeros(0)
-        p, w = _pad(points)
+        p, w = pad_points(points)
         m = BATCH * -(-len(thetas) // BATCH)
         batch = np.concatenate([thetas, np.repeat(thetas[:1], m - len(thetas), axis=0)])
         if single:
@@ -90,7 +97,7 @@ class Objective:
         return np.asarray(self._batch(batch, p, s2, w, rho))[:len(thetas)]
 
     def value_and_grad(self, theta, points, s2, rho=0.0, size: int = 0):
-        p, w = _pad(points, size)
+        p, w = pad_points(points, size)
         return self._vg(theta, p, s2, w, rho)
 
 
@@ -134,7 +141,7 @@ def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
             v = viol(theta)
             n = jnp.sum(w)
             prior = rho * math.sqrt(math.pi) * jnp.sqrt(s2) * area(theta)
-            return jnp.sum(w * -jnp.expm1(-sq(theta, points) / s2)) + prior + jnp.where(v > 0, n * (1 + v), 0.0)
+            return robust_sum(sq(theta, points), s2, w) + prior + jnp.where(v > 0, n * (1 + v), 0.0)
     elif kind == "lsq":
         def f(theta, points, s2, w, rho):
             v = viol(theta)

@@ -152,7 +152,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         for theta, v in ex.map(candidate, distinct(pop, en, lo, hi, cfg.candidates)):
             if v < best_v:
                 best, best_v = theta, v
-    size = len(psub)
+    size, near = len(psub), None
     if len(psub) < len(points):
         near = grid.near(_dist(problem, best), 6 * sigma_f).points if grid else _near(problem, best, points, 6 * sigma_f)
         size = max(size, int(1.2 * len(near)))  # the score below reuses the same compiled size
@@ -160,9 +160,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             # paper 1's sum alone: the area prior chose the extents; its constant pull on the surface
             # area would bias radii by about one standard error at 50k points (benchmarks/uncertainty.py)
             best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=0.0, size=size)
-    else:
-        near = _near(problem, best, points, 6 * sigma_f)
-    if len(near):
+    if moves.ok:  # repeated parts: a row's ends without data of their own come off (fit.support)
+        near = _near(problem, best, points, 6 * sigma_f) if near is None else near
         best, pruned = prune(problem, obj, moves, best, near, sigma_f, INLIER_SIGMAS * sigma_f, lo, hi, integ, size)
         if pruned:
             history.append({"stage": "pruned", "parts": pruned})
@@ -252,13 +251,23 @@ class _Pool:
         """Remove the points `mask` (bool over self.points)."""
         self._remove(np.flatnonzero(self.alive)[mask])
 
-    def near_mask(self, problem: FitProblem, theta, t: float) -> np.ndarray:
-        """bool over self.points: within t of the model."""
+    def inliers(self, problem: FitProblem, theta, t: float, background: bool = False) -> tuple[np.ndarray, float]:
+        """(bool over self.points: within t of the model, and with background=True its background:
+        the points 1 to SHELL distances t out, scaled to a band of width 2 t, i.e. what its
+        surroundings would put among its inliers; else 0). One pass over the points for both. A
+        real surface stands out of its background (a column of the Theseus-like temple: 12x); fat
+        columns spanning the temple, whose inliers are outliers and rings on the platform and the
+        roof, do not (1.3-1.8x)."""
+        reach = SHELL * t if background else t
         if self.grid is None:
-            return np.asarray(problem.distance(theta, self.points)) < t
-        m = np.zeros(len(self.all), bool)
-        m[self.grid.near(_dist(problem, theta), t).index] = True
-        return m[self.alive]
+            d = np.asarray(problem.distance(theta, self.points))
+            mask, n_shell = d < t, int(np.count_nonzero((d >= t) & (d < reach)))
+        else:
+            nr = self.grid.near(_dist(problem, theta), reach)
+            m = np.zeros(len(self.all), bool)
+            m[nr.index[nr.d < t]] = True
+            mask, n_shell = m[self.alive], int(np.count_nonzero(nr.d >= t))
+        return mask, (n_shell / (SHELL - 1) if background else 0.0)
 
     def take_instance(self, problem: FitProblem, theta, eps: float, sigma: float, idx: int) -> Instance:
         """The instance at theta, its inliers removed from the pool."""
@@ -271,18 +280,6 @@ class _Pool:
         inst, inl = _instance(problem, theta, nr.points, eps, sigma, idx, d=nr.d)
         self._remove(nr.index[inl])
         return inst
-
-    def background(self, problem: FitProblem, theta, t: float) -> float:
-        """Points 1 to SHELL distances t from the model, scaled to a band of width 2 t: what its
-        surroundings would put among its inliers. A real surface stands out of it (a column of the
-        Theseus-like temple: 12x); fat columns spanning the temple, whose inliers are outliers and
-        rings on the platform and the roof, do not (1.3-1.8x)."""
-        if self.grid is None:
-            d = np.asarray(problem.distance(theta, self.points))
-            n = int(np.count_nonzero((d >= t) & (d < SHELL * t)))
-        else:
-            n = int(np.count_nonzero(self.grid.near(_dist(problem, theta), SHELL * t).d >= t))
-        return n / (SHELL - 1)
 
     def describe(self) -> dict | None:
         g = self.grid
@@ -325,11 +322,10 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         run = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
         for attempt in range(MAX_PLANES_OUT + 1):
             thr = INLIER_SIGMAS * run["sigma"]
-            near = pool.near_mask(problem, run["theta"], thr)
+            auto = cfg.instances == "auto"
+            near, background = pool.inliers(problem, run["theta"], thr, background=auto)
             n_in = int(near.sum())
             chance = chance_inliers(problem, run["theta"], remaining, thr)
-            auto = cfg.instances == "auto"
-            background = pool.background(problem, run["theta"], thr) if auto else 0.0
             by_chance = auto and n_in < 2 * chance + 5 * math.sqrt(chance)
             by_background = auto and n_in < 2 * background + 5 * math.sqrt(background)
             rejected = n_in < cfg.min_inliers or by_chance or by_background

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from genfit.fit.grid import _padded
+from genfit.fit.grid import padded_call
 from genfit.fit.moves import IntegerMoves, weak_end, without_part
 from genfit.fit.polish import polish
 from genfit.problem import FitProblem
@@ -18,7 +18,7 @@ def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np
     are what the rule compares)."""
     if len(points) > SUPPORT_POINTS:
         points = points[np.random.default_rng(0).choice(len(points), SUPPORT_POINTS, replace=False)]
-    d2 = _padded(lambda q: problem.part_sqdistance(theta, q).T, points)  # (n, n_parts)
+    d2 = padded_call(lambda q: problem.part_sqdistance(theta, q).T, points)  # (n, n_parts)
     k = np.argmin(d2, axis=1)
     ok = d2[np.arange(len(k)), k] < t * t
     return np.bincount(k[ok], minlength=d2.shape[1])
@@ -32,7 +32,7 @@ def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray
     collects the platform's and the roof's points along its two rims (~100-200 at 2M points) and
     costs only the area prior."""
     pruned: list[str] = []
-    if not moves.ok:
+    if not moves.ok or len(near) == 0:
         return theta, pruned
     tol = 1e-3 * float(np.linalg.norm(near.max(0) - near.min(0)))
     for _ in range(max_parts):
