@@ -97,7 +97,7 @@ def test_regularize_finds_six_planes_and_twelve_straight_edges(pipeline):
 def test_no_triangle_has_all_three_vertices_on_one_line(pipeline):
     _, _, _, _, reg = pipeline
     v = reg.vertices
-    assert reg.moved["snapped_to_lines"] > 100
+    assert reg.moved["line_vertices"] > 100
     for ln in reg.lines:
         r = v - ln.point
         on = np.linalg.norm(r - np.outer(r @ ln.direction, ln.direction), axis=1) < 1e-9

@@ -84,7 +84,7 @@ def regularize_command(mesh: str, output: Path, model: str | None, report: Path 
     th = r.thresholds
     _say(f"{len(r.planes)} planes (delta1 {th['delta1_deg']:.1f} deg, delta2 {th['delta2_m'] * 1000:.2f} mm), "
          f"{len(r.lines)} lines (beta {th['beta_m'] * 1000:.2f} mm); {r.moved['projected']} vertices projected, "
-         f"{r.moved['snapped_to_lines']} snapped to lines, {r.moved['snapped_to_corners']} to corners; "
+         f"{r.moved['line_vertices']} new vertices on the lines, {r.moved['corner_vertices']} at corners; "
          f"wrote {output} ({d['seconds']:.1f} s)")
 
 

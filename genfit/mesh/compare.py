@@ -5,8 +5,9 @@ The reference is a mesh of the true (or laser-scanned) geometry. Its planes are 
 facets; its edges are the sharp ones (dihedral angle over `SHARP_DEG`).
 - Planes: points sampled uniformly on the mesh under test, farther than `band` from every
   reference edge, each against the plane of its nearest reference facet: mean |d|, std d.
-- Edges: points sampled along the reference edges, each against the mesh under test (distance to
-  its surface): mean, std. A rounded or jagged edge leaves the true line outside the surface.
+- Edges: points sampled along the reference edges, each against the mesh under test (exact
+  distance to its nearest triangle, see `surface_distance`): mean, std. A rounded or jagged edge
+  leaves the true line outside the surface.
 `band` defaults to 2% of the reference's diagonal.
 """
 from __future__ import annotations
@@ -55,6 +56,33 @@ def _nearest_facet(ref, pts: np.ndarray, chunk: int = 4000) -> np.ndarray:
     return which
 
 
+def surface_distance(mesh, pts: np.ndarray, samples: int = 500_000, seed: int = 0) -> np.ndarray:
+    """Exact distance from each point to the mesh's surface. Candidate triangles: those of the 8
+    surface samples nearest to the point and those around its 4 nearest vertices (thin triangles
+    get few samples, but they have vertices); the distance is the minimum of the exact
+    point-triangle distances over the candidates."""
+    from trimesh.triangles import closest_point
+    tri = np.asarray(mesh.triangles)
+    dense, face = _sample(mesh, samples, seed)
+    _, js = cKDTree(dense).query(pts, 8, workers=-1)
+    _, jv = cKDTree(mesh.vertices).query(pts, 4, workers=-1)
+    vf = np.asarray(mesh.vertex_faces)  # padded with -1
+    cand = np.concatenate([face[js], vf[jv].reshape(len(pts), -1)], axis=1)
+    best = np.full(len(pts), np.inf)
+    for c in range(cand.shape[1]):
+        f = cand[:, c]
+        ok = f >= 0
+        if ok.any():
+            q = closest_point(tri[f[ok]], pts[ok])
+            best[ok] = np.minimum(best[ok], np.linalg.norm(q - pts[ok], axis=1))
+    return best
+
+
+def _sample(mesh, n: int, seed: int):
+    import trimesh
+    return trimesh.sample.sample_surface(mesh, n, seed=seed)
+
+
 def compare(mesh, ref, samples: int = 200_000, band: float | None = None, seed: int = 0) -> dict:
     import trimesh
     rng = np.random.default_rng(seed)
@@ -83,8 +111,7 @@ def compare(mesh, ref, samples: int = 200_000, band: float | None = None, seed: 
     edges = {}
     if along:
         e = np.vstack(along)
-        dense, _ = trimesh.sample.sample_surface(mesh, max(samples * 5, 500_000), seed=int(rng.integers(2**31)))
-        de, _ = cKDTree(dense).query(e, workers=-1)  # surface distance, to the mesh's sampling resolution
+        de = surface_distance(mesh, e, max(samples * 2, 500_000), seed=int(rng.integers(2**31)))
         edges = {"samples": int(len(e)), "accuracy_m": float(np.mean(de)), "flatness_m": float(np.std(de)),
                  "median_m": float(np.median(de))}
     return {"planes": {"samples": int(len(p)), "accuracy_m": float(np.mean(np.abs(d))), "flatness_m": float(np.std(d)),

@@ -177,3 +177,56 @@ def _merge(planes, vertices, faces, areas, d1, d2):
     return planes
 
 
+
+
+def refit_to_cloud(planes: list[Plane], vertices, faces, cloud: np.ndarray, rounds: int = 4) -> list[dict]:
+    """Each plane refitted by least squares to the scan's own points on its face, in place.
+
+    The mesh's vertices come from the denoised cloud, whose filter leaves a bias of a few tenths
+    of a millimetre near edges and holes; the scan itself is unbiased, and a face holds many more
+    of its points. A point belongs to plane k when its nearest vertex is a vertex of plane k's
+    facets only, farther than 3 sigma from every vertex of another plane (the neighbouring face's
+    points within sigma of the edge would tilt it), and within 2.5 sigma of the plane, sigma being
+    the points' own robust spread about it (re-estimated each round). Returns, per plane, the
+    points used, sigma and how far the plane moved."""
+    from scipy.spatial import cKDTree
+    faces = np.asarray(faces)
+    nv = len(vertices)
+    label = np.full(nv, -1)
+    count = np.zeros(nv, int)
+    for k, p in enumerate(planes):
+        vs = np.unique(faces[p.facets])
+        count[vs] += 1
+        label[vs] = k
+    label[count != 1] = -1
+    dist, near = cKDTree(vertices).query(cloud, workers=-1)
+    lab = label[near]
+    info = []
+    for k, p in enumerate(planes):
+        pts = cloud[lab == k]
+        entry = {"points": 0}
+        if len(pts) >= 50:
+            r = pts @ p.normal - p.offset
+            sigma = 1.4826 * float(np.median(np.abs(r)))
+            others = vertices[(label >= 0) & (label != k)]
+            if len(others) and sigma > 0:
+                far = cKDTree(others).query(pts, distance_upper_bound=3 * sigma, workers=-1)[0] > 3 * sigma
+                pts, r = pts[far], r[far]
+            n, off = p.normal, p.offset
+            for _ in range(rounds):
+                keep = np.abs(r) <= 2.5 * sigma
+                if keep.sum() < 50:
+                    break
+                n, off = _fit_plane(pts[keep])
+                if n @ p.normal < 0:
+                    n, off = -n, -off
+                r = pts @ n - off
+                sigma = 1.4826 * float(np.median(np.abs(r[np.abs(r) <= 2.5 * sigma])))
+            if keep.sum() >= 50:
+                c = vertices[np.unique(faces[p.facets])].mean(0)
+                entry = {"points": int(keep.sum()), "sigma_m": sigma,
+                         "moved_m": float(abs(c @ n - off - (c @ p.normal - p.offset))),
+                         "turned_deg": float(np.degrees(np.arccos(min(1.0, abs(n @ p.normal)))))}
+                p.normal, p.offset = n, float(off)
+        info.append(entry)
+    return info

@@ -1,22 +1,27 @@
 """Paper 3's regularisation of a triangle mesh: planes from its facets, vertices projected onto
-them, edge vertices snapped onto 3-D lines.
+them, the surface cut along the 3-D lines where the planes meet.
 
-Planes. Facet normals are first filtered (`smooth_normals`: a scanned mesh's small facets are
-noisy). Two facets are coplanar when the angle between their normals is below delta1 and the
-offset of one's centroid from the other's plane is below delta2. Both thresholds come from the
-mesh itself (no hand tuning, see `facet_thresholds`). Reference
-facets are drawn at random (RANSAC): each collects the facets coplanar with it that it reaches
-through coplanar neighbours; the three best supported (by area) give the plane through
-their nine vertices (paper 3); that plane collects its coplanar connected facets and is refitted by
-least squares on all their vertices, in turn, until the set stops changing (a single facet's
-plane is too rough to collect a whole face at the mesh's own delta2). Its facets are taken out; this repeats until no reference collects `MIN_SHARE` of the area.
+Planes (`planes.find_planes`): filtered facet normals, adaptive coplanarity thresholds delta1
+(angle) and delta2 (offset), RANSAC-drawn reference facets grown into planes. With the scan's
+points at hand (`cloud`), each plane is refitted to them (`planes.refit_to_cloud`).
+
+Vertices. Each vertex takes one plane: of the planes its facets belong to, the nearest one. A
+vertex of no plane (a facet the growth did not reach, beside a hole, a small patch) takes the
+plane of a labelled neighbour if it lies within 4 delta2 of it; this spreads over the mesh's
+edges until nothing changes. Labelled vertices are projected onto their plane.
 
 Lines. Two planes at more than delta1 to each other meet in a line; it is a feature where both
-planes have vertices within 2 beta of it (the segment is where their extents overlap). Vertices
-within beta of it (beta = 2.5 median edge lengths: the band of facets an edge's rounding
-spreads over), of either plane or of neither, are snapped onto it, but never all three vertices of one triangle onto the same
-line (paper 3's rule against slivers: the farthest stays). Vertices on three planes go to their
-corner. Everything else on a plane is projected onto it.
+planes have vertices within 2 beta of it (beta = 2.5 median edge lengths: the band of facets an
+edge's rounding spreads over); the segment is where their extents overlap. Within 2 beta of a
+line, a vertex takes the nearer of the planes of the lines it is near (the bisector between two
+faces, which is also how a rounded edge of the denoised mesh divides). Every mesh edge whose two
+vertices lie on the two planes of a line is then cut where it crosses that line: a new vertex on
+the line, its triangles split, so the surface holds the line itself, straight, with its facets
+flat on either side. A triangle with vertices on three planes whose three lines meet gets the
+corner. Paper 3 snaps existing vertices onto the line instead, which forces its rule against
+slivers (never all three vertices of one triangle onto one line) and leaves the edge zig-zagging
+between the vertices kept off it; a cut puts at most two vertices of a triangle on a line by
+construction (tested).
 """
 from __future__ import annotations
 
@@ -25,11 +30,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from genfit.diagnostics import InputError
-from genfit.mesh.planes import Plane, find_planes
+from genfit.mesh.planes import Plane, find_planes, refit_to_cloud
 
 LINE_BAND = 2.5     # beta = 2.5 median edge lengths
-REFINE_ROUNDS = 1   # midpoint subdivisions of the facets along the lines
-NEAR_PLANE_EDGES = 2  # a vertex of no plane within 2 median edges of one (and delta2 of it) joins it
+SPREAD_HEIGHT = 4   # a vertex of no plane joins a neighbour's plane within 4 delta2 of it
+SPREAD_ROUNDS = 50
 
 
 @dataclass
@@ -37,11 +42,13 @@ class Line:
     planes: tuple[int, int]
     point: np.ndarray
     direction: np.ndarray
-    snapped: int = 0
+    extent: tuple[float, float] = (0.0, 0.0)
+    vertices: int = 0
 
     def to_dict(self) -> dict:
         return {"planes": list(self.planes), "point": [float(v) for v in self.point],
-                "direction": [float(v) for v in self.direction], "vertices_snapped": self.snapped}
+                "direction": [float(v) for v in self.direction], "extent_m": [float(v) for v in self.extent],
+                "vertices_on_line": self.vertices}
 
 
 @dataclass
@@ -69,10 +76,16 @@ def _intersect(p: Plane, q: Plane) -> tuple[np.ndarray, np.ndarray] | None:
     return x, d
 
 
-def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, refine: bool = True) -> Regularized:
-    """Planes, projection, lines. refine: the facets along the lines are first split in four
-    (one midpoint subdivision), so that an edge has twice as many vertices to snap: with paper
-    3's rule against slivers, a line is only as dense as the vertices beside it."""
+def _corner(ps) -> np.ndarray | None:
+    A = np.stack([p.normal for p in ps])
+    if abs(np.linalg.det(A)) < 0.05:
+        return None
+    return np.linalg.solve(A, np.array([p.offset for p in ps]))
+
+
+def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, cloud: np.ndarray | None = None) -> Regularized:
+    """Planes, projection, lines (see the module's docstring). cloud: the scan's points, to
+    refit the planes on (optional)."""
     import trimesh
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)
@@ -80,110 +93,78 @@ def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, refine: bool =
     if not planes:
         raise InputError("no plane found in the mesh: its facets agree nowhere within the thresholds "
                          f"(delta1 {thr['delta1_deg']:.1f} deg, delta2 {thr['delta2_m'] * 1000:.2f} mm)")
+    if cloud is not None:
+        thr["refit"] = refit_to_cloud(planes, vertices, faces, np.asarray(cloud, float))
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    edges = mesh.edges_unique
+    beta = LINE_BAND * float(np.median(mesh.edges_unique_length))
+    thr["beta_m"] = beta
+    planes, thr["chamfers_dropped"] = _drop_chamfers(planes, vertices, faces, thr["delta1_deg"], beta)
     face_plane = np.full(len(faces), -1)
     for k, p in enumerate(planes):
         face_plane[p.facets] = k
-    beta = LINE_BAND * float(np.median(trimesh.Trimesh(vertices, faces, process=False).edges_unique_length))
-    for _ in range(int(refine) * REFINE_ROUNDS):
-        first = _apply(vertices, faces, planes, face_plane, dict(thr), beta)
-        band = first.moved.pop("_band")
-        split = np.nonzero(band[faces].any(1))[0]
-        if len(split):
-            v2, f2, parent = _subdivide(vertices, faces, split)
-            vertices, faces, face_plane = v2, f2, face_plane[parent]
-            planes = [Plane(p.normal, p.offset, np.nonzero(face_plane == k)[0], p.area) for k, p in enumerate(planes)]
-    out = _apply(vertices, faces, planes, face_plane, thr, beta)
-    out.moved.pop("_band", None)
-    return out
-
-
-def _subdivide(vertices, faces, split):
-    """Midpoint subdivision of the faces `split`; a neighbour that shares a split edge is cut in
-    two (or three) so the mesh stays conforming. Returns (vertices, faces, parent face index)."""
-    edge_mid: dict = {}
-    verts = [vertices]
-    nxt = len(vertices)
-
-    def mid(a, b):
-        nonlocal nxt
-        key = (a, b) if a < b else (b, a)
-        if key not in edge_mid:
-            edge_mid[key] = nxt
-            verts.append(((vertices[a] + vertices[b]) / 2)[None])
-            nxt += 1
-        return edge_mid[key]
-
-    for f in split:
-        a, b, c = faces[f]
-        mid(a, b), mid(b, c), mid(c, a)
-    new_faces, parent = [], []
-    for fi, (a, b, c) in enumerate(faces):
-        m = [edge_mid.get((min(x, y), max(x, y))) for x, y in ((a, b), (b, c), (c, a))]
-        k = sum(x is not None for x in m)
-        if k == 0:
-            new_faces.append((a, b, c))
-        elif k == 3:
-            ab, bc, ca = m
-            new_faces += [(a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca)]
-        else:  # fan from the first vertex after each cut edge
-            ring = []
-            for (x, y), mm in zip(((a, b), (b, c), (c, a)), m):
-                ring.append(x)
-                if mm is not None:
-                    ring.append(mm)
-            for i in range(1, len(ring) - 1):
-                new_faces.append((ring[0], ring[i], ring[i + 1]))
-        parent += [fi] * (len(new_faces) - len(parent))
-    return np.vstack(verts), np.asarray(new_faces, np.int64), np.asarray(parent)
-
-
-def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
-    nv = len(vertices)
-    # the planes each vertex touches
-    vp = [set() for _ in range(nv)]
-    for f, k in zip(faces, face_plane):
-        if k >= 0:
-            for v in f:
-                vp[v].add(int(k))
+    N = np.array([p.normal for p in planes])
+    D = np.array([p.offset for p in planes])
+    label, spread = _labels(vertices, faces, face_plane, edges, N, D, SPREAD_HEIGHT * thr["delta2_m"])
+    lines = _lines(vertices, planes, label, thr["delta1_deg"], beta)
+    relabelled = _band_labels(vertices, label, lines, N, D, beta, SPREAD_HEIGHT * thr["delta2_m"])
     out = vertices.copy()
-    # (a) project onto the plane
-    M = np.zeros((nv, len(planes)), bool)  # vertex x plane membership
-    for v, sset in enumerate(vp):
-        if sset:
-            M[v, list(sset)] = True
-    single = M.sum(1) == 1
-    for k, p in enumerate(planes):
-        sel = np.nonzero(single & M[:, k])[0]
-        out[sel] -= np.outer(out[sel] @ p.normal - p.offset, p.normal)
-    moved = {"projected": int(single.sum())}
-    # vertices of no plane (facets the growth did not reach: beside holes, small patches) within
-    # delta2 of a plane they stand next to go onto it too
-    loose = np.nonzero(~M.any(1))[0]
-    if len(loose) and NEAR_PLANE_EDGES > 0:
-        from scipy.spatial import cKDTree
-        owner = np.nonzero(single)[0]
-        if len(owner):
-            dist, j = cKDTree(vertices[owner]).query(vertices[loose], workers=-1)
-            k_of = M[owner].argmax(1)[j]
-            nrm = np.array([planes[k].normal for k in k_of])
-            off = np.array([planes[k].offset for k in k_of])
-            h = np.einsum("ij,ij->i", out[loose], nrm) - off
-            ok = (dist < NEAR_PLANE_EDGES * beta / LINE_BAND) & (np.abs(h) < thr["delta2_m"])
-            out[loose[ok]] -= h[ok, None] * nrm[ok]
-            moved["projected_beside"] = int(ok.sum())
-    # (b) lines where two planes meet. beta: 2.5 median edges, the band of facets an edge's
-    # rounding spreads over; a line runs where both planes have vertices within 2 beta of it
+    on = label >= 0
+    out[on] -= ((np.einsum("ij,ij->i", out[on], N[label[on]]) - D[label[on]]))[:, None] * N[label[on]]
+    v2, f2, counts = _cut(out, faces, label, lines, planes, beta)
+    moved = {"projected": int(on.sum()), "labelled_from_neighbours": spread, "band_relabelled": relabelled,
+             **counts}
+    return Regularized(v2, f2, planes, [ln for ln in lines if ln.vertices], thr, moved)
+
+
+def _labels(vertices, faces, face_plane, edges, N, D, h_max) -> tuple[np.ndarray, int]:
+    """One plane per vertex: the nearest of its facets' planes; then, over the mesh's edges, a
+    vertex of none takes the plane of the neighbour whose plane it is nearest to, within h_max."""
+    nv = len(vertices)
+    ok = face_plane >= 0
+    rows = faces[ok].ravel()
+    cols = np.repeat(face_plane[ok], 3)
+    label = _nearest(nv, rows, cols, vertices, N, D)
+    before = int((label >= 0).sum())
+    a, b = edges[:, 0], edges[:, 1]
+    for _ in range(SPREAD_ROUNDS):
+        la, lb = label[a], label[b]
+        m1, m2 = (la < 0) & (lb >= 0), (lb < 0) & (la >= 0)
+        v = np.concatenate([a[m1], b[m2]])
+        k = np.concatenate([lb[m1], la[m2]])
+        if not len(v):
+            break
+        h = np.abs(np.einsum("ij,ij->i", vertices[v], N[k]) - D[k])
+        near = h < h_max
+        if not near.any():
+            break
+        new = _nearest(nv, v[near], k[near], vertices, N, D)
+        take = (label < 0) & (new >= 0)
+        label[take] = new[take]
+    return label, int((label >= 0).sum()) - before
+
+
+def _nearest(nv, rows, cols, vertices, N, D) -> np.ndarray:
+    """Per vertex, the nearest plane among the (vertex, plane) pairs given; -1 for none."""
+    label = np.full(nv, -1)
+    if not len(rows):
+        return label
+    h = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols])
+    order = np.lexsort((h, rows))
+    r = rows[order]
+    first = np.r_[True, r[1:] != r[:-1]]
+    label[r[first]] = cols[order][first]
+    return label
+
+
+def _lines(vertices, planes, label, delta1_deg, beta) -> list[Line]:
+    """The lines where two planes meet and both have vertices within 2 beta of it."""
     med_edge = beta / LINE_BAND
-    thr["beta_m"] = beta
-    member = [np.nonzero(M[:, k])[0] for k in range(len(planes))]
-    in_none = ~M.any(1)
-    lines, dist_best = [], np.full(nv, np.inf)
-    band_pair, band_best = np.full(nv, -1), np.full(nv, np.inf)
-    target = np.full((nv, 3), np.nan)
-    tline = np.full(nv, -1)
+    member = [vertices[label == k] for k in range(len(planes))]
+    lines = []
     for i in range(len(planes)):
         for j in range(i + 1, len(planes)):
-            if abs(planes[i].normal @ planes[j].normal) > np.cos(np.radians(thr["delta1_deg"])):
+            if abs(planes[i].normal @ planes[j].normal) > np.cos(np.radians(delta1_deg)):
                 continue
             g = _intersect(planes[i], planes[j])
             if g is None:
@@ -191,7 +172,7 @@ def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
             x0, dvec = g
             ext = []
             for k in (i, j):
-                r = vertices[member[k]] - x0
+                r = member[k] - x0
                 t = r @ dvec
                 near = np.linalg.norm(r - np.outer(t, dvec), axis=1) < 2 * beta
                 if near.sum() < 5:
@@ -202,68 +183,152 @@ def _apply(vertices, faces, planes, face_plane, thr, beta) -> Regularized:
             lo, hi = max(ext[0][0], ext[1][0]) - beta, min(ext[0][1], ext[1][1]) + beta
             if hi - lo < 3 * med_edge:
                 continue
-            r = vertices - x0
-            t = r @ dvec
-            dist = np.linalg.norm(r - np.outer(t, dvec), axis=1)
-            li = len(lines)
-            inband = (dist < 2 * beta) & (t >= lo) & (t <= hi) & (dist < band_best)
-            band_pair[inband], band_best[inband] = li, dist[inband]
-            ok = (dist < beta) & (t >= lo) & (t <= hi) & (dist < dist_best)
-            ok &= in_none | M[:, i] | M[:, j]  # never a vertex of a third plane
-            li = len(lines)
-            lines.append(Line((i, j), x0, dvec))
-            target[ok] = x0 + np.outer(t[ok], dvec)
-            tline[ok], dist_best[ok] = li, dist[ok]
-    # corners: three planes whose lines all exist meet in a point
-    by_pair = {ln.planes: k for k, ln in enumerate(lines)}
-    corner_lines: dict = {}
-    for a, b, c in ((a, b, c) for a in range(len(planes)) for b in range(a + 1, len(planes)) for c in range(b + 1, len(planes))):
-        if (a, b) in by_pair and (a, c) in by_pair and (b, c) in by_pair:
-            x = _corner([planes[a], planes[b], planes[c]])
-            if x is None:
-                continue
-            near = np.linalg.norm(vertices - x, axis=1) < beta
-            target[near], tline[near] = x, -2
-            for v in np.nonzero(near)[0]:
-                corner_lines[int(v)] = {by_pair[(a, b)], by_pair[(a, c)], by_pair[(b, c)]}
-    # no triangle with all three vertices on one line: the farthest stays (checked again after
-    # each change, since one vertex kept off the line fixes all its triangles)
-    kept = 0
-
-    def on(v):  # the lines a vertex would sit on: its line, or every line through its corner
-        return {int(tline[v])} if tline[v] >= 0 else corner_lines.get(int(v), set()) if tline[v] == -2 else set()
-
-    t = tline[faces]
-    for f in np.nonzero((t != -1).all(1))[0]:
-        vs = faces[f]
-        while on(vs[0]) & on(vs[1]) & on(vs[2]):
-            cand = [v for v in vs if tline[v] != -1]
-            far = max(cand, key=lambda v: float(np.linalg.norm(target[v] - vertices[v])))
-            tline[far] = -1
-            target[far] = np.nan
-            kept += 1
-    snap = ~np.isnan(target[:, 0])
-    out[snap] = target[snap]
-    for li in tline[snap]:
-        if li >= 0:
-            lines[li].snapped += 1
-    moved.update({"snapped_to_lines": int((tline >= 0).sum()), "snapped_to_corners": int((tline == -2).sum()),
-                  "kept_against_slivers": kept})
-    # vertices near a line that did not snap (the rounded band of an edge, or kept against
-    # slivers) go onto the nearer of its two planes
-    rest = np.nonzero(~snap & (band_pair >= 0))[0]
-    for v in rest:
-        ln = lines[band_pair[v]]
-        k = min(ln.planes, key=lambda k: abs(out[v] @ planes[k].normal - planes[k].offset))
-        out[v] -= (out[v] @ planes[k].normal - planes[k].offset) * planes[k].normal
-    moved["band_projected"] = int(len(rest))
-    used = [ln for ln in lines if ln.snapped]
-    moved["_band"] = band_pair >= 0
-    return Regularized(out, faces, planes, used, thr, moved)
+            lines.append(Line((i, j), x0, dvec, (float(lo), float(hi))))
+    return lines
 
 
-def _corner(ps) -> np.ndarray | None:
-    A = np.stack([p.normal for p in ps])
-    if abs(np.linalg.det(A)) < 0.05:
-        return None
-    return np.linalg.solve(A, np.array([p.offset for p in ps]))
+def _drop_chamfers(planes, vertices, faces, delta1_deg, beta) -> tuple[list[Plane], int]:
+    """Planes that are the rounded band of an edge: a strip whose vertices (90% of them) lie
+    within 2 beta of the line where two larger planes meet. Denoising rounds an edge over about
+    beta on each side, and the facets there agree with each other well enough to grow into a
+    narrow plane of their own, which would take the edge's place."""
+    order = sorted(range(len(planes)), key=lambda k: -planes[k].area)
+    kept: list[int] = []
+    for k in order:
+        vs = vertices[np.unique(faces[planes[k].facets])]
+        chamfer = False
+        for a in range(len(kept)):
+            for b in range(a + 1, len(kept)):
+                p, q = planes[kept[a]], planes[kept[b]]
+                if abs(p.normal @ q.normal) > np.cos(np.radians(delta1_deg)):
+                    continue
+                g = _intersect(p, q)
+                if g is None:
+                    continue
+                r = vs - g[0]
+                dist = np.linalg.norm(r - np.outer(r @ g[1], g[1]), axis=1)
+                if np.mean(dist < 2 * beta) >= 0.9:
+                    chamfer = True
+                    break
+            if chamfer:
+                break
+        if not chamfer:
+            kept.append(k)
+    kept.sort()
+    return [planes[k] for k in kept], len(planes) - len(kept)
+
+
+def _band_labels(vertices, label, lines, N, D, beta, h_max) -> int:
+    """Within 2 beta of lines, a vertex takes the nearest of the planes of those lines and its
+    own, if that is within h_max of it."""
+    rows, cols = [np.nonzero(label >= 0)[0]], [label[label >= 0]]
+    for ln in lines:
+        r = vertices - ln.point
+        t = r @ ln.direction
+        dist = np.linalg.norm(r - np.outer(t, ln.direction), axis=1)
+        near = np.nonzero((dist < 2 * beta) & (t >= ln.extent[0]) & (t <= ln.extent[1]))[0]
+        for k in ln.planes:
+            rows.append(near)
+            cols.append(np.full(len(near), k))
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    near = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols]) < h_max
+    near |= cols == label[rows]
+    new = _nearest(len(vertices), rows[near], cols[near], vertices, N, D)
+    changed = (new >= 0) & (new != label)
+    label[changed] = new[changed]
+    return int(changed.sum())
+
+
+def _cut(out, faces, label, lines, planes, beta):
+    """Cut every mesh edge whose ends lie on the two planes of a line where it crosses the line;
+    split the triangles it bounds. Returns (vertices, faces, counts)."""
+    P = len(planes)
+    line_of = np.full((P, P), -1)
+    for li, ln in enumerate(lines):
+        i, j = ln.planes
+        line_of[i, j] = line_of[j, i] = li
+    e = np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1)  # (F, 3, 2)
+    la, lb = label[e[..., 0]], label[e[..., 1]]
+    cand = (la >= 0) & (lb >= 0) & (la != lb)
+    li = np.where(cand, line_of[np.maximum(la, 0), np.maximum(lb, 0)], -1)
+    key = np.sort(e, axis=2)
+    uk, inv = np.unique(key[li >= 0].reshape(-1, 2), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    uline = np.full(len(uk), -1)
+    uline[inv] = li[li >= 0]
+    # the crossing: the point of the line nearest to the segment between the edge's projected ends
+    mid_pts, valid = np.zeros((len(uk), 3)), np.zeros(len(uk), bool)
+    for k in range(len(lines)):
+        sel = np.nonzero(uline == k)[0]
+        if not len(sel):
+            continue
+        ln = lines[k]
+        p0, p1 = out[uk[sel, 0]], out[uk[sel, 1]]
+        s = _segment_line(p0, p1, ln.point, ln.direction)
+        q = p0 + s[:, None] * (p1 - p0)
+        t = (q - ln.point) @ ln.direction
+        x = ln.point + np.outer(t, ln.direction)
+        ok = (np.linalg.norm(x - q, axis=1) < 2 * beta) & (t >= ln.extent[0]) & (t <= ln.extent[1])
+        mid_pts[sel], valid[sel] = x, ok
+    nv = len(out)
+    index = np.full(len(uk), -1)
+    index[valid] = nv + np.arange(valid.sum())
+    allv = np.vstack([out, mid_pts[valid]])
+    for k in range(len(lines)):
+        lines[k].vertices = int((valid & (uline == k)).sum())
+    cut = np.full(e.shape[:2], -1)  # (F, 3): the new vertex on each edge (a-b, b-c, c-a), or -1
+    cut[li >= 0] = index[inv]
+    ncut = (cut >= 0).sum(1)
+    # a corner goes to the one triangle of its three planes nearest to it; the others of the
+    # three planes get the mean of their crossings
+    at: dict = {}
+    for f in np.nonzero(ncut == 3)[0]:
+        trip = tuple(sorted(int(k) for k in label[faces[f]]))
+        pairs = ((trip[0], trip[1]), (trip[0], trip[2]), (trip[1], trip[2]))
+        c = _corner([planes[k] for k in trip]) if all(line_of[p] >= 0 for p in pairs) else None
+        if c is None:
+            continue
+        d = float(np.linalg.norm(allv[cut[f]].mean(0) - c))
+        if d < 2 * beta and (trip not in at or d < at[trip][0]):
+            at[trip] = (d, f, c)
+    corner_at = {f: c for _, f, c in at.values()}
+    new_faces = [faces[ncut == 0]]
+    extra = []
+    for f in np.nonzero(ncut > 0)[0]:
+        m = cut[f]
+        if ncut[f] == 1:
+            r = int(np.argmax(m >= 0))  # rotated so that the cut edge is (a, b)
+            a, b, c = np.roll(faces[f], -r)
+            new_faces.append([[a, m[r], c], [m[r], b, c]])
+        elif ncut[f] == 2:
+            r = int(np.argmin(m >= 0)) + 1  # rotated so that the uncut edge is (c, a)
+            a, b, c = np.roll(faces[f], -r)
+            m0, m1 = np.roll(m, -r)[:2]
+            if np.linalg.norm(allv[a] - allv[m1]) <= np.linalg.norm(allv[m0] - allv[c]):  # the shorter diagonal
+                new_faces.append([[m0, b, m1], [a, m0, m1], [a, m1, c]])
+            else:
+                new_faces.append([[m0, b, m1], [a, m0, c], [m0, m1, c]])
+        else:
+            a, b, c = faces[f]
+            m0, m1, m2 = m
+            extra.append(corner_at[f] if f in corner_at else allv[m].mean(0))
+            x = len(allv) + len(extra) - 1
+            new_faces.append([[a, m0, x], [m0, b, x], [b, m1, x], [m1, c, x], [c, m2, x], [m2, a, x]])
+    if extra:
+        allv = np.vstack([allv, np.asarray(extra)])
+    f2 = np.vstack([np.asarray(x, np.int64).reshape(-1, 3) for x in new_faces])
+    return allv, f2, {"line_vertices": int(valid.sum()), "corner_vertices": len(corner_at),
+                      "split_triangles": int((ncut > 0).sum())}
+
+
+def _segment_line(p0, p1, x0, d) -> np.ndarray:
+    """Per segment p0-p1, the parameter s in [0, 1] of its point nearest to the line x0 + t d."""
+    u = p1 - p0
+    w = p0 - x0
+    uu = np.einsum("ij,ij->i", u, u)
+    ud = u @ d
+    wd = w @ d
+    wu = np.einsum("ij,ij->i", w, u)
+    den = uu - ud ** 2  # |u|^2 |d|^2 - (u.d)^2 with |d| = 1
+    s = np.where(den > 1e-30, (ud * wd - wu) / np.maximum(den, 1e-30), 0.5)
+    return np.clip(s, 0.0, 1.0)
