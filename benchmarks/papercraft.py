@@ -51,8 +51,13 @@ def _row(name, r, seconds):
             "edge_std_m": r["edges"]["flatness_m"]}
 
 
+# ../shared/data/SOURCES.md: the three dominant planes (RANSAC at 1 cm), n . x + d = 0
+BOX_REFERENCE = np.array([[0.709, -0.266, 0.653, 1.102], [-0.606, -0.101, 0.789, 0.826], [-0.140, -0.940, -0.311, -0.693]])
+
+
 def box_corner() -> dict | None:
-    import trimesh
+    """The real RGB-D box corner: with the measured thresholds, and with a tolerance a user would
+    give a warped cardboard face (15 deg, 15 mm: its faces stray ~1 cm from a plane)."""
     f = ROOT.parent / "shared" / "data" / "pyransac3d_box" / "caixa.ply"
     if not f.exists():
         return None
@@ -61,14 +66,19 @@ def box_corner() -> dict | None:
     t = time.perf_counter()
     clean, rep = denoise(pts)
     m = mesh_cloud(clean)
-    reg = regularize(m.vertices, m.faces)
-    secs = time.perf_counter() - t
-    big = sorted(reg.planes, key=lambda p: -p.area)[:3]
-    ang = [float(np.degrees(np.arccos(min(1.0, abs(a.normal @ b.normal))))) for a, b in
-           ((big[0], big[1]), (big[0], big[2]), (big[1], big[2]))]
-    _ = trimesh
-    return {"points": len(pts), "seconds": secs, "noise_before_m": rep.noise_before, "noise_after_m": rep.noise_after,
-            "planes": [p.to_dict() for p in big], "angles_deg": ang}
+    base = time.perf_counter() - t
+    out = {"points": len(pts), "noise_before_m": rep.noise_before, "noise_after_m": rep.noise_after, "runs": []}
+    for name, d1, d2 in (("measured thresholds", None, None), ("--delta1 15 --delta2 0.015", 15.0, 0.015)):
+        t = time.perf_counter()
+        reg = regularize(m.vertices, m.faces, cloud=pts, delta1_deg=d1, delta2=d2)
+        secs = base + time.perf_counter() - t
+        big = sorted(reg.planes, key=lambda p: -p.area)[:3]
+        ang = [float(np.degrees(np.arccos(min(1.0, abs(a.normal @ b.normal))))) for a, b in
+               ((big[0], big[1]), (big[0], big[2]), (big[1], big[2]))]
+        to_ref = [float(np.degrees(np.arccos(min(1.0, np.abs(BOX_REFERENCE[:, :3] @ p.normal).max())))) for p in big]
+        out["runs"].append({"thresholds": name, "seconds": secs, "planes_found": len(reg.planes),
+                            "planes": [p.to_dict() for p in big], "angles_deg": ang, "off_reference_deg": to_ref})
+    return out
 
 
 def main(n: int = 1_000_000) -> dict:
@@ -79,7 +89,7 @@ def main(n: int = 1_000_000) -> dict:
     t1 = time.perf_counter()
     m = mesh_cloud(clean)
     t2 = time.perf_counter()
-    reg = regularize(m.vertices, m.faces)
+    reg = regularize(m.vertices, m.faces, cloud=pts)
     t3 = time.perf_counter()
     import trimesh
     rows = [_row("genfit denoise+mesh", compare(m, ref), t2 - t0),
@@ -116,11 +126,15 @@ def main(n: int = 1_000_000) -> dict:
         print("Open3D not installed (the bench extra): Poisson rows skipped")
     box = box_corner()
     if box:
-        print(f"caixa.ply (real RGB-D box corner, {box['points']} points, {box['seconds']:.1f} s): three largest planes")
-        for p in box["planes"]:
-            print(f"  n = ({p['normal'][0]:+.3f}, {p['normal'][1]:+.3f}, {p['normal'][2]:+.3f}), d = {p['offset']:.3f}, "
-                  f"{p['area_m2']:.4f} m2")
-        print("  angles between them: " + ", ".join(f"{a:.1f}" for a in box["angles_deg"]) + " deg")
+        print(f"caixa.ply (real RGB-D box corner, {box['points']} points; noise {box['noise_before_m'] * 1000:.2f} -> "
+              f"{box['noise_after_m'] * 1000:.2f} mm): the three largest planes")
+        for run in box["runs"]:
+            print(f"  {run['thresholds']} ({run['planes_found']} planes, {run['seconds']:.1f} s):")
+            for p, r in zip(run["planes"], run["off_reference_deg"]):
+                print(f"    n = ({p['normal'][0]:+.3f}, {p['normal'][1]:+.3f}, {p['normal'][2]:+.3f}), d = {p['offset']:.3f}, "
+                      f"{p['area_m2']:.4f} m2, {r:.2f} deg from the nearest reference plane")
+            print("    angles between them: " + ", ".join(f"{a:.1f}" for a in run["angles_deg"]) +
+                  " deg (reference: 83.5, 87.0, 86.2)")
     out = {"points": n, "timing_s": {"denoise": t1 - t0, "mesh": t2 - t1, "regularize": t3 - t2, "total": t3 - t0},
            "noise_m": {"before": rep.noise_before, "after": rep.noise_after}, "planes_found": len(reg.planes),
            "lines_found": len(reg.lines), "rows": rows, "ratios": ratios, "box_corner": box}

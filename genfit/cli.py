@@ -299,11 +299,17 @@ def mesh(cloud: str = typer.Argument(..., help="a (denoised) point cloud"),
 def regularize(mesh_file: str = typer.Argument(..., metavar="MESH", help="a triangle mesh (.ply, .obj, .stl)"),
                output: Path = typer.Option(..., "-o", help="output mesh"),
                model: Optional[str] = typer.Option(None, "--model", help="a result.json: project onto its parts"),
+               cloud: Optional[str] = typer.Option(None, "--cloud", help="the scan the mesh was made from: "
+                                                   "refit the planes on its points (unbiased by the denoising)"),
+               delta1: Optional[float] = typer.Option(None, "--delta1", help="coplanarity angle in degrees "
+                                                      "(default: measured from the facets)"),
+               delta2: Optional[float] = typer.Option(None, "--delta2", help="coplanarity offset in m "
+                                                      "(default: 3x the vertices' roughness)"),
                report: Optional[Path] = typer.Option(None, "--report", help="planes, lines and thresholds as JSON")):
-    """Paper 3: planes from the facets, vertices onto them, edge vertices onto 3-D lines."""
+    """Paper 3: planes from the facets, vertices onto them, the surface cut along the 3-D lines."""
     def body():
         from genfit.mesh.commands import regularize_command
-        regularize_command(mesh_file, output, model, report)
+        regularize_command(mesh_file, output, model, report, cloud, delta1, delta2)
     _run(body)
 
 

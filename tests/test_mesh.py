@@ -104,6 +104,54 @@ def test_no_triangle_has_all_three_vertices_on_one_line(pipeline):
         assert not on[reg.faces].all(1).any()
 
 
+def test_the_surface_holds_the_cube_edges_and_refit_to_the_cloud(pipeline):
+    """The cut puts new vertices exactly on the lines, so the surface holds each of the cube's
+    edges (away from its corners and holes) to within noise/10; with the scan's points the planes
+    are refitted, each within noise/20 of its true face."""
+    import trimesh
+    from genfit.mesh.compare import surface_distance
+    from genfit.mesh.regularize import regularize
+    pts, _, _, m, reg = pipeline
+    for ln in reg.lines:
+        assert ln.vertices > 10
+    h = SIDE / 2
+    t = np.linspace(-0.8 * h, 0.8 * h, 200)
+    edges = [np.c_[t, np.full_like(t, sy * h), np.full_like(t, sz * h)] for sy in (-1, 1) for sz in (-1, 1)]
+    edges += [np.roll(e, k, axis=1) for e in edges for k in (1, 2)]
+    d = surface_distance(trimesh.Trimesh(reg.vertices, reg.faces, process=False), np.vstack(edges))
+    assert np.median(d) < NOISE / 10 and np.mean(d < NOISE / 5) > 0.9
+    reg2 = regularize(m.vertices, m.faces, cloud=pts)
+    assert len(reg2.planes) == 6
+    assert all(e["taken"] and e["points"] > 5000 for e in reg2.thresholds["refit"])
+    assert all(abs(abs(p.offset) - h) < NOISE / 20 for p in reg2.planes)
+
+
+def test_a_chamfer_strip_is_not_a_plane():
+    """An edge rounded by denoising leaves a narrow band of facets that agree with each other: it
+    is dropped as a plane, and the two faces meet in a line on it."""
+    from genfit.mesh.regularize import regularize
+    # an L profile (wall y = 0 down to z = 0.018, a 45-degree strip, floor z = 0 from y = 0.018),
+    # extruded along x and triangulated on a regular grid, with a little noise
+    rng = np.random.default_rng(1)
+    knots = np.array([[0.0, 0.3], [0.0, 0.018], [0.018, 0.0], [0.3, 0.0]])  # (y, z)
+    arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))]
+    s_ = np.linspace(0, arc[-1], 121)
+    prof = np.c_[np.interp(s_, arc, knots[:, 0]), np.interp(s_, arc, knots[:, 1])]
+    x = np.linspace(0, 0.4, 81)
+    V = np.array([[xi, py, pz] for xi in x for py, pz in prof])
+    V += rng.normal(0, 2e-4, V.shape)
+    n = len(s_)
+    F = []
+    for i in range(len(x) - 1):
+        for j in range(n - 1):
+            a, b, c, d = i * n + j, i * n + j + 1, (i + 1) * n + j, (i + 1) * n + j + 1
+            F += [[a, c, b], [b, c, d]]
+    reg = regularize(V, np.array(F))
+    assert len(reg.planes) == 2 and reg.thresholds["chamfers_dropped"] >= 1
+    assert len(reg.lines) == 1 and reg.lines[0].vertices > 40
+    assert abs(abs(reg.lines[0].direction[0]) - 1) < 1e-3
+
+
 def test_compare_on_the_cube(pipeline):
     import trimesh
     from genfit.mesh.compare import compare
@@ -132,6 +180,13 @@ def test_cli_pipeline_and_errors(tmp_path):
     r = run_cli("regularize", tmp_path / "m.obj", "-o", tmp_path / "r.ply", "--report", tmp_path / "r.json")
     assert r.returncode == 0, r.stderr
     assert len(json.loads((tmp_path / "r.json").read_text())["planes"]) == 6
+    r = run_cli("regularize", tmp_path / "m.obj", "-o", tmp_path / "r2.ply", "--cloud", tmp_path / "c.ply",
+                "--report", tmp_path / "r2.json")
+    assert r.returncode == 0, r.stderr
+    rep2 = json.loads((tmp_path / "r2.json").read_text())
+    assert len(rep2["planes"]) == 6 and len(rep2["thresholds"]["refit"]) == 6
+    r = run_cli("regularize", tmp_path / "m.obj", "-o", tmp_path / "x.ply", "--delta1", "120")
+    assert r.returncode == 2 and "--delta1" in r.stderr and not (tmp_path / "x.ply").exists()
     r = run_cli("compare", tmp_path / "r.ply", "--reference", tmp_path / "truth.stl", "-o", tmp_path / "cmp")
     assert r.returncode == 0, r.stderr
     res = json.loads((tmp_path / "cmp" / "compare.json").read_text())

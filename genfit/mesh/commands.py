@@ -67,12 +67,21 @@ def mesh_command(cloud: str, output: Path, report: Path | None) -> None:
          f"{d['border_edges']} border edges; wrote {output} ({d['seconds']:.1f} s)")
 
 
-def regularize_command(mesh: str, output: Path, model: str | None, report: Path | None) -> None:
+def regularize_command(mesh: str, output: Path, model: str | None, report: Path | None,
+                       cloud: str | None = None, delta1: float | None = None, delta2: float | None = None) -> None:
     from genfit.mesh.io import read_mesh, write_mesh
     from genfit.mesh.regularize import regularize
+    if delta1 is not None and not 0 < delta1 < 90:
+        raise UsageError("must be an angle in degrees between 0 and 90", field="--delta1")
+    if delta2 is not None and not delta2 > 0:
+        raise UsageError("must be a length in m, > 0", field="--delta2")
     m = read_mesh(mesh)
+    pts = None
+    if cloud:
+        from genfit.cloud import read_cloud
+        pts = read_cloud(cloud).points
     t = time.perf_counter()
-    r = regularize(m.vertices, m.faces)
+    r = regularize(m.vertices, m.faces, cloud=pts, delta1_deg=delta1, delta2=delta2)
     extra = {}
     if model:
         from genfit.mesh.model import project_on_model

@@ -100,7 +100,11 @@ def _component(seed: int, cand: np.ndarray, adjacency: np.ndarray, n_f: int) -> 
     return nodes[lab == lab[local[seed]]]
 
 
-def find_planes(vertices, faces, rng=None) -> tuple[list[Plane], dict]:
+def find_planes(vertices, faces, rng=None, delta1_deg: float | None = None,
+                delta2: float | None = None) -> tuple[list[Plane], dict]:
+    """Planes of the mesh's facets. delta1_deg, delta2: the coplanarity thresholds, measured from
+    the mesh (`facet_thresholds`) unless given: a warped face (cardboard, a depth camera's
+    distortion) is one plane only at a tolerance wider than its facets' own noise."""
     import trimesh
     rng = rng or np.random.default_rng(0)
     m = trimesh.Trimesh(vertices, faces, process=False)
@@ -110,6 +114,8 @@ def find_planes(vertices, faces, rng=None) -> tuple[list[Plane], dict]:
         raise InputError("the mesh has no two facets sharing an edge: nothing to regularise")
     normals = smooth_normals(m.face_normals, areas, adj)
     d1, d2 = facet_thresholds(normals, vertices, adj)
+    d1 = np.radians(delta1_deg) if delta1_deg is not None else d1
+    d2 = delta2 if delta2 is not None else d2
     free = np.ones(len(faces), bool)
     total = areas.sum()
     planes: list[Plane] = []
@@ -179,54 +185,61 @@ def _merge(planes, vertices, faces, areas, d1, d2):
 
 
 
-def refit_to_cloud(planes: list[Plane], vertices, faces, cloud: np.ndarray, rounds: int = 4) -> list[dict]:
-    """Each plane refitted by least squares to the scan's own points on its face, in place.
 
-    The mesh's vertices come from the denoised cloud, whose filter leaves a bias of a few tenths
-    of a millimetre near edges and holes; the scan itself is unbiased, and a face holds many more
-    of its points. A point belongs to plane k when its nearest vertex is a vertex of plane k's
-    facets only, farther than 3 sigma from every vertex of another plane (the neighbouring face's
-    points within sigma of the edge would tilt it), and within 2.5 sigma of the plane, sigma being
-    the points' own robust spread about it (re-estimated each round). Returns, per plane, the
-    points used, sigma and how far the plane moved."""
+def refit_to_cloud(planes: list[Plane], surface: np.ndarray, label: np.ndarray, cloud: np.ndarray,
+                   max_move: float, max_turn_deg: float, rounds: int = 4, min_points: int = 200) -> list[dict]:
+    """Each plane refitted, in place, by least squares to the scan's own points on its face.
+
+    The mesh comes from the denoised cloud, whose filter leaves a bias of a few tenths of a
+    millimetre near edges and holes; the scan itself is unbiased, and a face holds many more of
+    its points. A point serves plane k when the nearest vertex of the regularised surface
+    (`surface`, with its plane per vertex in `label`, -1 for none) lies on plane k, when it lies
+    within 2.5 sigma of the plane, and when, seen along the plane's normal, it is farther than
+    3 sigma from every other vertex within 3 sigma of the plane: a neighbouring face's points
+    that reach into plane k's slab lie over that face's own vertices, while plane k's points are
+    dropped there alike on both sides of it. sigma is the points' own robust spread about the
+    plane, re-estimated each round. A refit that moves the plane by more than max_move or turns it
+    by more than max_turn_deg, or that rests on fewer than min_points points, is not taken (a
+    small face whose points are mostly the neighbours' or noise). Returns, per plane, the points
+    used, sigma, how far the plane moved and whether the refit was taken."""
     from scipy.spatial import cKDTree
-    faces = np.asarray(faces)
-    nv = len(vertices)
-    label = np.full(nv, -1)
-    count = np.zeros(nv, int)
-    for k, p in enumerate(planes):
-        vs = np.unique(faces[p.facets])
-        count[vs] += 1
-        label[vs] = k
-    label[count != 1] = -1
-    dist, near = cKDTree(vertices).query(cloud, workers=-1)
+    _, near = cKDTree(surface).query(cloud, workers=-1)
     lab = label[near]
     info = []
     for k, p in enumerate(planes):
         pts = cloud[lab == k]
-        entry = {"points": 0}
-        if len(pts) >= 50:
-            r = pts @ p.normal - p.offset
-            sigma = 1.4826 * float(np.median(np.abs(r)))
-            others = vertices[(label >= 0) & (label != k)]
-            if len(others) and sigma > 0:
-                far = cKDTree(others).query(pts, distance_upper_bound=3 * sigma, workers=-1)[0] > 3 * sigma
-                pts, r = pts[far], r[far]
-            n, off = p.normal, p.offset
-            for _ in range(rounds):
-                keep = np.abs(r) <= 2.5 * sigma
-                if keep.sum() < 50:
-                    break
-                n, off = _fit_plane(pts[keep])
-                if n @ p.normal < 0:
-                    n, off = -n, -off
-                r = pts @ n - off
-                sigma = 1.4826 * float(np.median(np.abs(r[np.abs(r) <= 2.5 * sigma])))
-            if keep.sum() >= 50:
-                c = vertices[np.unique(faces[p.facets])].mean(0)
-                entry = {"points": int(keep.sum()), "sigma_m": sigma,
-                         "moved_m": float(abs(c @ n - off - (c @ p.normal - p.offset))),
-                         "turned_deg": float(np.degrees(np.arccos(min(1.0, abs(n @ p.normal)))))}
+        entry: dict = {"points": 0}
+        if len(pts) < min_points:
+            info.append(entry)
+            continue
+        r = pts @ p.normal - p.offset
+        sigma = 1.4826 * float(np.median(np.abs(r)))
+        other = surface[label != k]
+        other = other[np.abs(other @ p.normal - p.offset) < 3 * sigma]
+        if len(other):
+            u = np.cross(p.normal, [1.0, 0, 0] if abs(p.normal[0]) < 0.9 else [0, 1.0, 0])
+            u /= np.linalg.norm(u)
+            w = np.cross(p.normal, u)
+            d2, _ = cKDTree(np.c_[other @ u, other @ w]).query(np.c_[pts @ u, pts @ w], distance_upper_bound=3 * sigma,
+                                                               workers=-1)
+            pts, r = pts[d2 > 3 * sigma], r[d2 > 3 * sigma]
+        n, off, used = p.normal, p.offset, 0
+        for _ in range(rounds):
+            keep = np.abs(r) <= 2.5 * sigma
+            if keep.sum() < min_points:
+                break
+            n, off = _fit_plane(pts[keep])
+            if n @ p.normal < 0:
+                n, off = -n, -off
+            r = pts @ n - off
+            used = int(keep.sum())
+            sigma = 1.4826 * float(np.median(np.abs(r[np.abs(r) <= 2.5 * sigma])))
+        if used:
+            c = surface[label == k].mean(0)
+            entry = {"points": used, "sigma_m": sigma, "moved_m": float(abs(c @ n - off - (c @ p.normal - p.offset))),
+                     "turned_deg": float(np.degrees(np.arccos(min(1.0, abs(float(n @ p.normal))))))}
+            entry["taken"] = entry["moved_m"] <= max_move and entry["turned_deg"] <= max_turn_deg
+            if entry["taken"]:
                 p.normal, p.offset = n, float(off)
         info.append(entry)
     return info

@@ -83,38 +83,54 @@ def _corner(ps) -> np.ndarray | None:
     return np.linalg.solve(A, np.array([p.offset for p in ps]))
 
 
-def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, cloud: np.ndarray | None = None) -> Regularized:
+def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, cloud: np.ndarray | None = None,
+               delta1_deg: float | None = None, delta2: float | None = None) -> Regularized:
     """Planes, projection, lines (see the module's docstring). cloud: the scan's points, to
-    refit the planes on (optional)."""
+    refit the planes on (optional). delta1_deg, delta2: coplanarity thresholds instead of the
+    measured ones."""
     import trimesh
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)
-    planes, thr = find_planes(vertices, faces, rng)
+    planes, thr = find_planes(vertices, faces, rng, delta1_deg, delta2)
     if not planes:
         raise InputError("no plane found in the mesh: its facets agree nowhere within the thresholds "
                          f"(delta1 {thr['delta1_deg']:.1f} deg, delta2 {thr['delta2_m'] * 1000:.2f} mm)")
-    if cloud is not None:
-        thr["refit"] = refit_to_cloud(planes, vertices, faces, np.asarray(cloud, float))
     mesh = trimesh.Trimesh(vertices, faces, process=False)
     edges = mesh.edges_unique
     beta = LINE_BAND * float(np.median(mesh.edges_unique_length))
     thr["beta_m"] = beta
-    planes, thr["chamfers_dropped"] = _drop_chamfers(planes, vertices, faces, thr["delta1_deg"], beta)
+    planes, chamfers = _drop_chamfers(planes, vertices, faces, thr["delta1_deg"], beta)
+    thr["chamfers_dropped"] = len(chamfers)
+    rounded = np.zeros(len(vertices), bool)  # the vertices of an edge's rounded band
+    for c in chamfers:
+        rounded[faces[c.facets]] = True
     face_plane = np.full(len(faces), -1)
     for k, p in enumerate(planes):
         face_plane[p.facets] = k
+    h_max = SPREAD_HEIGHT * thr["delta2_m"]
+    out, label, lines, moved = _project(vertices, faces, face_plane, edges, planes, thr["delta1_deg"], beta, h_max,
+                                        rounded)
+    if cloud is not None:  # the planes again, from the scan's points, and everything after them
+        thr["refit"] = refit_to_cloud(planes, out, label, np.asarray(cloud, float),
+                                      max_move=thr["delta2_m"], max_turn_deg=thr["delta1_deg"] / 4)
+        out, label, lines, moved = _project(vertices, faces, face_plane, edges, planes, thr["delta1_deg"], beta, h_max,
+                                        rounded)
+    v2, f2, counts = _cut(out, faces, label, lines, planes, beta)
+    return Regularized(v2, f2, planes, [ln for ln in lines if ln.vertices], thr, {**moved, **counts})
+
+
+def _project(vertices, faces, face_plane, edges, planes, delta1_deg, beta, h_max, rounded):
+    """Labels, lines, the band's labels, and each labelled vertex projected onto its plane."""
     N = np.array([p.normal for p in planes])
     D = np.array([p.offset for p in planes])
-    label, spread = _labels(vertices, faces, face_plane, edges, N, D, SPREAD_HEIGHT * thr["delta2_m"])
-    lines = _lines(vertices, planes, label, thr["delta1_deg"], beta)
-    relabelled = _band_labels(vertices, label, lines, N, D, beta, SPREAD_HEIGHT * thr["delta2_m"])
+    label, spread = _labels(vertices, faces, face_plane, edges, N, D, h_max)
+    lines = _lines(vertices, planes, label, delta1_deg, beta)
+    relabelled = _band_labels(vertices, label, lines, N, D, beta, h_max, rounded)
     out = vertices.copy()
     on = label >= 0
     out[on] -= ((np.einsum("ij,ij->i", out[on], N[label[on]]) - D[label[on]]))[:, None] * N[label[on]]
-    v2, f2, counts = _cut(out, faces, label, lines, planes, beta)
-    moved = {"projected": int(on.sum()), "labelled_from_neighbours": spread, "band_relabelled": relabelled,
-             **counts}
-    return Regularized(v2, f2, planes, [ln for ln in lines if ln.vertices], thr, moved)
+    return out, label, lines, {"projected": int(on.sum()), "labelled_from_neighbours": spread,
+                               "band_relabelled": relabelled}
 
 
 def _labels(vertices, faces, face_plane, edges, N, D, h_max) -> tuple[np.ndarray, int]:
@@ -187,7 +203,7 @@ def _lines(vertices, planes, label, delta1_deg, beta) -> list[Line]:
     return lines
 
 
-def _drop_chamfers(planes, vertices, faces, delta1_deg, beta) -> tuple[list[Plane], int]:
+def _drop_chamfers(planes, vertices, faces, delta1_deg, beta) -> tuple[list[Plane], list[Plane]]:
     """Planes that are the rounded band of an edge: a strip whose vertices (90% of them) lie
     within 2 beta of the line where two larger planes meet. Denoising rounds an edge over about
     beta on each side, and the facets there agree with each other well enough to grow into a
@@ -215,12 +231,13 @@ def _drop_chamfers(planes, vertices, faces, delta1_deg, beta) -> tuple[list[Plan
         if not chamfer:
             kept.append(k)
     kept.sort()
-    return [planes[k] for k in kept], len(planes) - len(kept)
+    return [planes[k] for k in kept], [planes[k] for k in range(len(planes)) if k not in kept]
 
 
-def _band_labels(vertices, label, lines, N, D, beta, h_max) -> int:
+def _band_labels(vertices, label, lines, N, D, beta, h_max, rounded) -> int:
     """Within 2 beta of lines, a vertex takes the nearest of the planes of those lines and its
-    own, if that is within h_max of it."""
+    own, if that is within h_max of it or the vertex is of a dropped chamfer (`rounded`: deeper
+    than h_max where the noise is low; a vertex of an unfound face is not taken that far)."""
     rows, cols = [np.nonzero(label >= 0)[0]], [label[label >= 0]]
     for ln in lines:
         r = vertices - ln.point
@@ -232,7 +249,7 @@ def _band_labels(vertices, label, lines, N, D, beta, h_max) -> int:
             cols.append(np.full(len(near), k))
     rows, cols = np.concatenate(rows), np.concatenate(cols)
     near = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols]) < h_max
-    near |= cols == label[rows]
+    near |= (cols == label[rows]) | rounded[rows]
     new = _nearest(len(vertices), rows[near], cols[near], vertices, N, D)
     changed = (new >= 0) & (new != label)
     label[changed] = new[changed]
