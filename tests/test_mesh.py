@@ -126,30 +126,44 @@ def test_the_surface_holds_the_cube_edges_and_refit_to_the_cloud(pipeline):
     assert all(abs(abs(p.offset) - h) < NOISE / 20 for p in reg2.planes)
 
 
-def test_a_chamfer_strip_is_not_a_plane():
-    """An edge rounded by denoising leaves a narrow band of facets that agree with each other: it
-    is dropped as a plane, and the two faces meet in a line on it."""
-    from genfit.mesh.regularize import regularize
-    # an L profile (wall y = 0 down to z = 0.018, a 45-degree strip, floor z = 0 from y = 0.018),
-    # extruded along x and triangulated on a regular grid, with a little noise
-    rng = np.random.default_rng(1)
-    knots = np.array([[0.0, 0.3], [0.0, 0.018], [0.018, 0.0], [0.3, 0.0]])  # (y, z)
+def _l_mesh(noise: float, chamfer: float, seed: int = 1):
+    """An L profile (wall y = 0 down to z = chamfer, a 45-degree strip, floor z = 0 from
+    y = chamfer), extruded along x (0.4 m) and triangulated on a 5 mm grid, with vertex noise."""
+    rng = np.random.default_rng(seed)
+    knots = np.array([[0.0, 0.3], [0.0, chamfer], [chamfer, 0.0], [0.3, 0.0]])  # (y, z)
     arc = np.r_[0, np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))]
     s_ = np.linspace(0, arc[-1], 121)
     prof = np.c_[np.interp(s_, arc, knots[:, 0]), np.interp(s_, arc, knots[:, 1])]
     x = np.linspace(0, 0.4, 81)
-    V = np.array([[xi, py, pz] for xi in x for py, pz in prof])
-    V += rng.normal(0, 2e-4, V.shape)
+    V = np.array([[xi, py, pz] for xi in x for py, pz in prof]) + rng.normal(0, noise, (len(x) * len(s_), 3))
     n = len(s_)
-    F = []
-    for i in range(len(x) - 1):
-        for j in range(n - 1):
-            a, b, c, d = i * n + j, i * n + j + 1, (i + 1) * n + j, (i + 1) * n + j + 1
-            F += [[a, c, b], [b, c, d]]
-    reg = regularize(V, np.array(F))
+    F = [[i * n + j, (i + 1) * n + j, i * n + j + 1] for i in range(len(x) - 1) for j in range(n - 1)]
+    F += [[i * n + j + 1, (i + 1) * n + j, (i + 1) * n + j + 1] for i in range(len(x) - 1) for j in range(n - 1)]
+    return V, np.array(F)
+
+
+def test_a_chamfer_strip_is_not_a_plane():
+    """An edge rounded by denoising leaves a narrow band of facets that agree with each other: it
+    is dropped as a plane, and the two faces meet in a line on it."""
+    from genfit.mesh.regularize import regularize
+    reg = regularize(*_l_mesh(2e-4, 0.018))
     assert len(reg.planes) == 2 and reg.thresholds["chamfers_dropped"] >= 1
     assert len(reg.lines) == 1 and reg.lines[0].vertices > 40
     assert abs(abs(reg.lines[0].direction[0]) - 1) < 1e-3
+
+
+def test_coplanarity_thresholds_follow_the_noise():
+    """delta1 and delta2 are measured from the mesh: 5x the vertex noise gives a delta2 about 5x
+    as large and a wider delta1, and both meshes still give their two faces and one line."""
+    from genfit.mesh.regularize import regularize
+    thr = []
+    for noise in (2e-4, 1e-3):
+        reg = regularize(*_l_mesh(noise, 0.0))
+        assert len(reg.planes) == 2 and len(reg.lines) == 1
+        assert all(abs(abs(p.offset)) < noise / 5 for p in reg.planes)
+        thr.append(reg.thresholds)
+    assert 3 < thr[1]["delta2_m"] / thr[0]["delta2_m"] < 8
+    assert thr[1]["delta1_deg"] > 1.5 * thr[0]["delta1_deg"]
 
 
 def test_compare_on_the_cube(pipeline):

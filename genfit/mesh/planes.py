@@ -193,7 +193,8 @@ def refit_to_cloud(planes: list[Plane], surface: np.ndarray, label: np.ndarray, 
     The mesh comes from the denoised cloud, whose filter leaves a bias of a few tenths of a
     millimetre near edges and holes; the scan itself is unbiased, and a face holds many more of
     its points. A point serves plane k when the nearest vertex of the regularised surface
-    (`surface`, with its plane per vertex in `label`, -1 for none) lies on plane k, when it lies
+    (`surface`, with its plane per vertex in `label`; -1 where none, or where only a looser rule
+    gave one) lies on plane k, when it lies
     within 2.5 sigma of the plane, and when, seen along the plane's normal, it is farther than
     3 sigma from every other vertex within 3 sigma of the plane: a neighbouring face's points
     that reach into plane k's slab lie over that face's own vertices, while plane k's points are
@@ -201,11 +202,13 @@ def refit_to_cloud(planes: list[Plane], surface: np.ndarray, label: np.ndarray, 
     plane, re-estimated each round. A refit that moves the plane by more than max_move or turns it
     by more than max_turn_deg, or that rests on fewer than min_points points, is not taken (a
     small face whose points are mostly the neighbours' or noise). Returns, per plane, the points
-    used, sigma, how far the plane moved and whether the refit was taken."""
+    used, sigma, how far the plane moved and whether the refit was taken; and, per plane taken,
+    the (centroid, scatter matrix, sigma) of its points (for `snap_parallel`)."""
     from scipy.spatial import cKDTree
     _, near = cKDTree(surface).query(cloud, workers=-1)
     lab = label[near]
     info = []
+    stats: dict = {}
     for k, p in enumerate(planes):
         pts = cloud[lab == k]
         entry: dict = {"points": 0}
@@ -233,6 +236,7 @@ def refit_to_cloud(planes: list[Plane], surface: np.ndarray, label: np.ndarray, 
                 n, off = -n, -off
             r = pts @ n - off
             used = int(keep.sum())
+            last = pts[keep]
             sigma = 1.4826 * float(np.median(np.abs(r[np.abs(r) <= 2.5 * sigma])))
         if used:
             c = surface[label == k].mean(0)
@@ -241,5 +245,51 @@ def refit_to_cloud(planes: list[Plane], surface: np.ndarray, label: np.ndarray, 
             entry["taken"] = entry["moved_m"] <= max_move and entry["turned_deg"] <= max_turn_deg
             if entry["taken"]:
                 p.normal, p.offset = n, float(off)
+                cen = last.mean(0)
+                stats[k] = (cen, (last - cen).T @ (last - cen), sigma)
         info.append(entry)
-    return info
+    return info, stats
+
+
+CHI2_2DOF_99 = 9.21
+
+
+def _normal_var(scatter: np.ndarray, normal: np.ndarray, sigma: float) -> float:
+    """Variance (rad^2, both tilt axes together) of a least-squares plane's normal: sigma^2 over
+    the points' spread along each in-plane axis."""
+    ev = np.linalg.eigvalsh(scatter)
+    return float(sigma ** 2 * (1 / max(ev[1], 1e-30) + 1 / max(ev[2], 1e-30)))
+
+
+def snap_parallel(planes: list[Plane], stats: dict) -> list[list[int]]:
+    """Planes the scan cannot tell from parallel are made exactly parallel (design intent: a
+    box's opposite faces, the walls of one building): two planes join a class when the angle
+    between them is within the 99% bound of their normals' own uncertainty (chi-square, 2 degrees
+    of freedom), and a class takes one normal, the least-squares normal of all its members'
+    points about their own centroids; each member keeps its offset through its centroid. A real
+    angle of a few tenths of a degree on well-sampled faces is far outside that bound and stays.
+    stats: per plane, (centroid, scatter matrix, sigma) of the points it was refitted on.
+    Returns the classes of two or more planes."""
+    order = sorted(stats, key=lambda k: -np.trace(stats[k][1]))
+    classes: list[list[int]] = []
+    for k in order:
+        c, S, sig = stats[k]
+        n = planes[k].normal
+        var = _normal_var(S, n, sig)
+        for cl in classes:
+            Sc = sum(stats[j][1] for j in cl)
+            nc = np.linalg.eigh(Sc)[1][:, 0]
+            sc = float(np.sqrt(np.mean([stats[j][2] ** 2 for j in cl])))
+            ang = np.arccos(min(1.0, abs(float(n @ nc))))
+            if ang ** 2 < CHI2_2DOF_99 * (var + _normal_var(Sc, nc, sc)):
+                cl.append(k)
+                break
+        else:
+            classes.append([k])
+    multi = [sorted(cl) for cl in classes if len(cl) > 1]
+    for cl in multi:
+        nc = np.linalg.eigh(sum(stats[j][1] for j in cl))[1][:, 0]
+        for j in cl:
+            n = nc if nc @ planes[j].normal >= 0 else -nc
+            planes[j].normal, planes[j].offset = n, float(n @ stats[j][0])
+    return multi

@@ -30,11 +30,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from genfit.diagnostics import InputError
-from genfit.mesh.planes import Plane, find_planes, refit_to_cloud
+from genfit.mesh.planes import Plane, find_planes, refit_to_cloud, snap_parallel
 
 LINE_BAND = 2.5     # beta = 2.5 median edge lengths
 SPREAD_HEIGHT = 4   # a vertex of no plane joins a neighbour's plane within 4 delta2 of it
 SPREAD_ROUNDS = 50
+ISLAND = 50         # a group of at most 50 vertices of no plane, amid planes, takes theirs (within beta)
 
 
 @dataclass
@@ -84,10 +85,11 @@ def _corner(ps) -> np.ndarray | None:
 
 
 def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, cloud: np.ndarray | None = None,
-               delta1_deg: float | None = None, delta2: float | None = None) -> Regularized:
+               delta1_deg: float | None = None, delta2: float | None = None, parallel: bool = True) -> Regularized:
     """Planes, projection, lines (see the module's docstring). cloud: the scan's points, to
-    refit the planes on (optional). delta1_deg, delta2: coplanarity thresholds instead of the
-    measured ones."""
+    refit the planes on (optional); with it, planes the scan cannot tell from parallel are made
+    parallel unless `parallel` is False (`planes.snap_parallel`). delta1_deg, delta2: coplanarity
+    thresholds instead of the measured ones."""
     import trimesh
     vertices = np.asarray(vertices, float)
     faces = np.asarray(faces, np.int64)
@@ -108,34 +110,41 @@ def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, cloud: np.ndar
     for k, p in enumerate(planes):
         face_plane[p.facets] = k
     h_max = SPREAD_HEIGHT * thr["delta2_m"]
-    out, label, lines, moved = _project(vertices, faces, face_plane, edges, planes, thr["delta1_deg"], beta, h_max,
-                                        rounded)
+    out, label, core, lines, moved = _project(vertices, faces, face_plane, edges, planes, thr["delta1_deg"], beta,
+                                              h_max, rounded)
     if cloud is not None:  # the planes again, from the scan's points, and everything after them
-        thr["refit"] = refit_to_cloud(planes, out, label, np.asarray(cloud, float),
-                                      max_move=thr["delta2_m"], max_turn_deg=thr["delta1_deg"] / 4)
-        out, label, lines, moved = _project(vertices, faces, face_plane, edges, planes, thr["delta1_deg"], beta, h_max,
-                                        rounded)
+        thr["refit"], stats = refit_to_cloud(planes, out, core, np.asarray(cloud, float),
+                                             max_move=thr["delta2_m"], max_turn_deg=thr["delta1_deg"] / 4)
+        if parallel:
+            thr["parallel_classes"] = snap_parallel(planes, stats)
+        out, label, core, lines, moved = _project(vertices, faces, face_plane, edges, planes, thr["delta1_deg"], beta,
+                                              h_max, rounded)
     v2, f2, counts = _cut(out, faces, label, lines, planes, beta)
     return Regularized(v2, f2, planes, [ln for ln in lines if ln.vertices], thr, {**moved, **counts})
 
 
 def _project(vertices, faces, face_plane, edges, planes, delta1_deg, beta, h_max, rounded):
-    """Labels, lines, the band's labels, and each labelled vertex projected onto its plane."""
+    """Labels, lines, the band's labels, and each labelled vertex projected onto its plane.
+    Returns (projected vertices, labels, core labels: those of the facets and the spread, lines,
+    counts)."""
     N = np.array([p.normal for p in planes])
     D = np.array([p.offset for p in planes])
-    label, spread = _labels(vertices, faces, face_plane, edges, N, D, h_max)
+    label, core, spread = _labels(vertices, faces, face_plane, edges, N, D, h_max, beta)
     lines = _lines(vertices, planes, label, delta1_deg, beta)
     relabelled = _band_labels(vertices, label, lines, N, D, beta, h_max, rounded)
     out = vertices.copy()
     on = label >= 0
     out[on] -= ((np.einsum("ij,ij->i", out[on], N[label[on]]) - D[label[on]]))[:, None] * N[label[on]]
-    return out, label, lines, {"projected": int(on.sum()), "labelled_from_neighbours": spread,
-                               "band_relabelled": relabelled}
+    core[core != label] = -1  # a core vertex the band gave to another plane is no longer core
+    return out, label, core, lines, {"projected": int(on.sum()), "labelled_from_neighbours": spread,
+                                     "band_relabelled": relabelled}
 
 
-def _labels(vertices, faces, face_plane, edges, N, D, h_max) -> tuple[np.ndarray, int]:
+def _labels(vertices, faces, face_plane, edges, N, D, h_max, island_height):
     """One plane per vertex: the nearest of its facets' planes; then, over the mesh's edges, a
-    vertex of none takes the plane of the neighbour whose plane it is nearest to, within h_max."""
+    vertex of none takes the plane of the neighbour whose plane it is nearest to, within h_max
+    (these are the core labels, also returned); then small islands (`_islands`). Returns (labels,
+    core labels, how many were added)."""
     nv = len(vertices)
     ok = face_plane >= 0
     rows = faces[ok].ravel()
@@ -157,7 +166,47 @@ def _labels(vertices, faces, face_plane, edges, N, D, h_max) -> tuple[np.ndarray
         new = _nearest(nv, v[near], k[near], vertices, N, D)
         take = (label < 0) & (new >= 0)
         label[take] = new[take]
-    return label, int((label >= 0).sum()) - before
+    core = label.copy()
+    _islands(label, edges, vertices, N, D, island_height)
+    return label, core, int((label >= 0).sum()) - before
+
+
+def _islands(label, edges, vertices, N, D, h_max) -> None:
+    """Small groups of vertices of no plane (at most ISLAND vertices; the denoising leaves a few
+    vertices off the surface beside holes and borders, deeper than the spread reaches) take the
+    nearest of the planes around them, within h_max. A face that was not found is a larger group
+    and keeps its shape."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    nv = len(vertices)
+    un = label < 0
+    if not un.any():
+        return
+    a, b = edges[:, 0], edges[:, 1]
+    both = un[a] & un[b]
+    g = coo_matrix((np.ones(both.sum()), (a[both], b[both])), shape=(nv, nv))
+    _, comp = connected_components(g, directed=False)
+    size = np.bincount(comp[un], minlength=comp.max() + 1)
+    small = un & (size[comp] <= ISLAND)
+    # the planes around each small group, given to each of its vertices
+    m1, m2 = small[a] & (label[b] >= 0), small[b] & (label[a] >= 0)
+    grp = np.concatenate([comp[a[m1]], comp[b[m2]]])
+    k = np.concatenate([label[b[m1]], label[a[m2]]])
+    if not len(grp):
+        return
+    pairs = np.unique(np.c_[grp, k], axis=0)
+    members = np.nonzero(small)[0]
+    order = np.argsort(comp[members])
+    members = members[order]
+    starts = np.searchsorted(comp[members], pairs[:, 0])
+    ends = np.searchsorted(comp[members], pairs[:, 0], side="right")
+    rows = np.concatenate([members[s:e] for s, e in zip(starts, ends)])
+    cols = np.concatenate([np.full(e - s, kk) for s, e, kk in zip(starts, ends, pairs[:, 1])])
+    h = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols])
+    near = h < h_max
+    new = _nearest(nv, rows[near], cols[near], vertices, N, D)
+    take = un & (new >= 0)
+    label[take] = new[take]
 
 
 def _nearest(nv, rows, cols, vertices, N, D) -> np.ndarray:
