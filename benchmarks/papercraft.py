@@ -8,7 +8,8 @@ after statistical outlier removal (what a user would run instead) and on genfit'
 (the same input as genfit's mesher). Also the real RGB-D box corner ../shared/data/pyransac3d_box:
 its three face planes and the angles between them.
 
-Prints tables and writes benchmarks/results/papercraft.json.
+Two scans (seeds 0 and 1: different holes, densities and noise). Prints tables and writes
+benchmarks/results/papercraft.json.
 """
 from __future__ import annotations
 
@@ -81,8 +82,8 @@ def box_corner() -> dict | None:
     return out
 
 
-def main(n: int = 1_000_000) -> dict:
-    pts, _ = scan(n, seed=0)
+def one_scan(n: int, seed: int) -> dict:
+    pts, _ = scan(n, seed=seed)
     ref = visible_mesh()
     t0 = time.perf_counter()
     clean, rep = denoise(pts)
@@ -106,7 +107,7 @@ def main(n: int = 1_000_000) -> dict:
         rows.append(_row("Open3D Poisson (genfit's denoised cloud)", compare(pd, ref), time.perf_counter() - t))
     except ImportError:
         peers = False
-    print(f"papercraft: {n} points; denoise {t1 - t0:.1f} s ({rep.noise_before * 1000:.2f} -> "
+    print(f"papercraft, seed {seed}: {n} points; denoise {t1 - t0:.1f} s ({rep.noise_before * 1000:.2f} -> "
           f"{rep.noise_after * 1000:.2f} mm), mesh {t2 - t1:.1f} s, regularize {t3 - t2:.1f} s; "
           f"{len(reg.planes)} planes, {len(reg.lines)} lines (truth: 18 visible faces, 28 sharp edges)")
     print(f"{'method':<42} {'s':>6} {'plane acc':>10} {'flatness':>9} {'edge acc':>9} {'edge std':>9}   (mm)")
@@ -124,6 +125,14 @@ def main(n: int = 1_000_000) -> dict:
                   f"edges {ratios[peer['method']]['edge_accuracy_m']:.2f} (target <= 0.5)")
     else:
         print("Open3D not installed (the bench extra): Poisson rows skipped")
+    return {"seed": seed, "points": n, "timing_s": {"denoise": t1 - t0, "mesh": t2 - t1, "regularize": t3 - t2,
+                                                    "total": t3 - t0},
+            "noise_m": {"before": rep.noise_before, "after": rep.noise_after}, "planes_found": len(reg.planes),
+            "lines_found": len(reg.lines), "rows": rows, "ratios": ratios}
+
+
+def main(n: int = 1_000_000, seeds=(0, 1)) -> dict:
+    scans = [one_scan(n, s) for s in seeds]
     box = box_corner()
     if box:
         print(f"caixa.ply (real RGB-D box corner, {box['points']} points; noise {box['noise_before_m'] * 1000:.2f} -> "
@@ -135,9 +144,7 @@ def main(n: int = 1_000_000) -> dict:
                       f"{p['area_m2']:.4f} m2, {r:.2f} deg from the nearest reference plane")
             print("    angles between them: " + ", ".join(f"{a:.1f}" for a in run["angles_deg"]) +
                   " deg (reference: 83.5, 87.0, 86.2)")
-    out = {"points": n, "timing_s": {"denoise": t1 - t0, "mesh": t2 - t1, "regularize": t3 - t2, "total": t3 - t0},
-           "noise_m": {"before": rep.noise_before, "after": rep.noise_after}, "planes_found": len(reg.planes),
-           "lines_found": len(reg.lines), "rows": rows, "ratios": ratios, "box_corner": box}
+    out = {"scans": scans, "box_corner": box}
     write_result("papercraft", out)
     return out
 

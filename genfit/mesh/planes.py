@@ -15,6 +15,8 @@ MIN_FACETS = 12     # ... and this many facets
 SEEDS = 40          # reference facets tried per plane (RANSAC draws)
 GROW_ROUNDS = 8     # refit-and-collect rounds of a plane
 MAX_FAILURES = 50   # draws that grow into less than a plane, before the search gives up
+GROW_ANGLE = 2.5    # a fitted plane collects facets within 2.5 delta1 of its normal (and delta2 of it):
+#                     small facets' normals are noisy where their offsets are not
 
 
 @dataclass
@@ -120,8 +122,8 @@ def find_planes(vertices, faces, rng=None, delta1_deg: float | None = None,
     total = areas.sum()
     planes: list[Plane] = []
 
-    def collect(n, off, seed):
-        cand = free & (np.abs(normals @ n) > np.cos(d1)) & (np.abs(cents @ n - off) < d2)
+    def collect(n, off, seed, angle=d1):
+        cand = free & (np.abs(normals @ n) > np.cos(angle)) & (np.abs(cents @ n - off) < d2)
         if not cand[seed]:
             cand[seed] = True
         return _component(seed, cand, adj, len(faces))
@@ -130,17 +132,22 @@ def find_planes(vertices, faces, rng=None, delta1_deg: float | None = None,
     while free.sum() >= MIN_FACETS:
         idx = np.nonzero(free)[0]
         seeds = rng.choice(idx, min(SEEDS, len(idx)), replace=False, p=areas[idx] / areas[idx].sum())
-        support = {}
+        support, reach = {}, {}
         for s in seeds:  # each reference facet's coplanar support, by its own plane
-            support[int(s)] = areas[collect(normals[s], float(normals[s] @ cents[s]), s)].sum()
-        top = sorted(support, key=lambda f: -support[f])[:3]
+            reach[int(s)] = collect(normals[s], float(normals[s] @ cents[s]), s)
+            support[int(s)] = areas[reach[int(s)]].sum()
+        best = max(support, key=lambda f: support[f])
+        # the best supported reference and the two best of the others it reaches (three facets of
+        # one face: the best of all three could lie on three faces)
+        mates = [f for f in sorted(support, key=lambda f: -support[f]) if f != best and f in set(reach[best].tolist())]
+        top = [best] + mates[:2]
         # paper 3: the plane through the 9 vertices of the 3 best supported reference facets ...
         n, off = _fit_plane(vertices[faces[np.asarray(top)]].reshape(-1, 3))
         seed = top[0]
         comp = collect(n, off, seed)
         for _ in range(GROW_ROUNDS):  # ... grown: least squares on all the vertices its facets hold
             n, off = _fit_plane(vertices[faces[comp]].reshape(-1, 3), np.repeat(areas[comp], 3))
-            new = collect(n, off, seed)
+            new = collect(n, off, seed, GROW_ANGLE * d1)
             if len(new) == len(comp) and np.array_equal(new, comp):
                 break
             comp = new
@@ -209,14 +216,21 @@ def refit_to_cloud(planes: list[Plane], surface: np.ndarray, label: np.ndarray, 
     lab = label[near]
     info = []
     stats: dict = {}
+    # the scan's noise, over all faces at once: a small face's own points hold too many outliers
+    # for a robust spread of their own at the start
+    ok = lab >= 0
+    N = np.array([p.normal for p in planes])
+    D = np.array([p.offset for p in planes])
+    r_all = np.einsum("ij,ij->i", cloud[ok], N[lab[ok]]) - D[lab[ok]]
+    sigma0 = 1.4826 * float(np.median(np.abs(r_all))) if len(r_all) else 0.0
     for k, p in enumerate(planes):
         pts = cloud[lab == k]
         entry: dict = {"points": 0}
-        if len(pts) < min_points:
+        if len(pts) < min_points or sigma0 <= 0:
             info.append(entry)
             continue
         r = pts @ p.normal - p.offset
-        sigma = 1.4826 * float(np.median(np.abs(r)))
+        sigma = sigma0
         other = surface[label != k]
         other = other[np.abs(other @ p.normal - p.offset) < 3 * sigma]
         if len(other):

@@ -251,14 +251,19 @@ def _lines(vertices, planes, label, delta1_deg, beta) -> list[Line]:
 
 
 def _drop_chamfers(planes, vertices, faces, delta1_deg, beta) -> tuple[list[Plane], list[Plane]]:
-    """Planes that are the rounded band of an edge: a strip whose vertices (90% of them) lie
-    within 2 beta of the line where two larger planes meet. Denoising rounds an edge over about
-    beta on each side, and the facets there agree with each other well enough to grow into a
-    narrow plane of their own, which would take the edge's place."""
+    """Planes that are the rounded band of an edge: a strip whose normal lies between those of two
+    larger planes (in their span, within delta1, and near neither), whose vertices (90% of them)
+    lie within 2 beta of the line where those two meet, and which runs along that line for at
+    least 3x that width. Denoising rounds an edge over about beta on each side, and the facets
+    there agree with each other well enough to grow into a narrow plane of their own, which would
+    take the edge's place. A small face of its own (a pyramid's facet beside two larger faces) is
+    not in their span or not a strip."""
     order = sorted(range(len(planes)), key=lambda k: -planes[k].area)
     kept: list[int] = []
+    s1 = np.sin(np.radians(delta1_deg))
     for k in order:
         vs = vertices[np.unique(faces[planes[k].facets])]
+        nk = planes[k].normal
         chamfer = False
         for a in range(len(kept)):
             for b in range(a + 1, len(kept)):
@@ -268,9 +273,13 @@ def _drop_chamfers(planes, vertices, faces, delta1_deg, beta) -> tuple[list[Plan
                 g = _intersect(p, q)
                 if g is None:
                     continue
+                if abs(nk @ g[1]) > s1 or max(abs(nk @ p.normal), abs(nk @ q.normal)) > np.cos(np.radians(delta1_deg)):
+                    continue  # not in the span of the two normals, or one of the two planes again
                 r = vs - g[0]
-                dist = np.linalg.norm(r - np.outer(r @ g[1], g[1]), axis=1)
-                if np.mean(dist < 2 * beta) >= 0.9:
+                t = r @ g[1]
+                dist = np.linalg.norm(r - np.outer(t, g[1]), axis=1)
+                near = dist < 2 * beta
+                if near.mean() >= 0.9 and np.ptp(t[near]) > 3 * 2 * beta:
                     chamfer = True
                     break
             if chamfer:
@@ -283,8 +292,9 @@ def _drop_chamfers(planes, vertices, faces, delta1_deg, beta) -> tuple[list[Plan
 
 def _band_labels(vertices, label, lines, N, D, beta, h_max, rounded) -> int:
     """Within 2 beta of lines, a vertex takes the nearest of the planes of those lines and its
-    own, if that is within h_max of it or the vertex is of a dropped chamfer (`rounded`: deeper
-    than h_max where the noise is low; a vertex of an unfound face is not taken that far)."""
+    own, if that is within h_max of it, or within beta for a vertex of a dropped chamfer
+    (`rounded`: deeper than h_max where the noise is low; a vertex of an unfound face is not taken
+    that far)."""
     rows, cols = [np.nonzero(label >= 0)[0]], [label[label >= 0]]
     for ln in lines:
         r = vertices - ln.point
@@ -295,8 +305,8 @@ def _band_labels(vertices, label, lines, N, D, beta, h_max, rounded) -> int:
             rows.append(near)
             cols.append(np.full(len(near), k))
     rows, cols = np.concatenate(rows), np.concatenate(cols)
-    near = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols]) < h_max
-    near |= (cols == label[rows]) | rounded[rows]
+    h = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols])
+    near = (h < h_max) | (cols == label[rows]) | (rounded[rows] & (h < beta))
     new = _nearest(len(vertices), rows[near], cols[near], vertices, N, D)
     changed = (new >= 0) & (new != label)
     label[changed] = new[changed]
