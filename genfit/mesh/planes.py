@@ -163,22 +163,32 @@ def find_planes(vertices, faces, rng=None, delta1_deg: float | None = None,
         n, off = _trimmed_plane(vertices[np.unique(faces[comp])])
         planes.append(Plane(n, off, comp, float(areas[comp].sum())))
         free[comp] = False
-    planes = _merge(planes, vertices, faces, areas, d1, d2)
+    planes = _merge(planes, vertices, faces, adj, d1, d2)
     return planes, {"delta1_deg": float(np.degrees(d1)), "delta2_m": float(d2)}
 
 
-def _merge(planes, vertices, faces, areas, d1, d2):
-    """One face split in two (a hole cut its facets apart): planes within delta1 and delta2 of
-    each other are merged and refitted."""
+def _merge(planes, vertices, faces, adj, d1, d2):
+    """One face split in two (a hole cut its facets apart, or its facets were too rough to grow
+    over at once): planes within delta1 of each other whose centroids lie within delta2 of the
+    other's plane are merged and refitted; touching ones (a facet of one beside a facet of the
+    other) within 2 delta2, since a small fragment's plane is that much less certain."""
     merged = True
     while merged and len(planes) > 1:
         merged = False
+        owner = np.full(len(faces), -1)
+        for k, p in enumerate(planes):
+            owner[p.facets] = k
+        oa, ob = owner[adj[:, 0]], owner[adj[:, 1]]
+        touch = {(min(x, y), max(x, y)) for x, y in zip(oa[(oa >= 0) & (ob >= 0) & (oa != ob)],
+                                                        ob[(oa >= 0) & (ob >= 0) & (oa != ob)])}
+        cen = [vertices[np.unique(faces[p.facets])].mean(0) for p in planes]
         for i in range(len(planes)):
             for j in range(i + 1, len(planes)):
                 p, q = planes[i], planes[j]
-                c = float(p.normal @ q.normal)
-                sgn = 1.0 if c >= 0 else -1.0
-                if abs(c) > np.cos(d1) and abs(p.offset - sgn * q.offset) < d2:
+                if abs(float(p.normal @ q.normal)) <= np.cos(d1):
+                    continue
+                h = max(abs(cen[j] @ p.normal - p.offset), abs(cen[i] @ q.normal - q.offset))
+                if h < d2 or (h < 2 * d2 and (i, j) in touch):
                     f = np.concatenate([p.facets, q.facets])
                     n, off = _trimmed_plane(vertices[np.unique(faces[f])])
                     planes[i] = Plane(n, off, f, p.area + q.area)
