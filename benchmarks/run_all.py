@@ -10,8 +10,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 failed = []
-for name in ("objective_speed", "fit_row", "temple", "theseus", "uncertainty", "export", "papercraft", "ridge",
-             "mesh_pose"):
+for name in ("objective_speed", "fit_row", "temple", "theseus", "stairs", "uncertainty", "export", "papercraft",
+             "ridge", "mesh_pose"):
     print(f"== {name} ==", flush=True)
     if subprocess.run([sys.executable, str(HERE / f"{name}.py")]).returncode != 0:
         failed.append(name)

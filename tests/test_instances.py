@@ -36,3 +36,54 @@ def test_auto_on_pure_clutter_finds_nothing(tmp_path):
     assert "clutter.ply" in r.stderr and "no instance of Sphere found" in r.stderr
     assert "that points spread evenly over the scan's box would put within the same distance" in r.stderr
     assert not (tmp_path / "out" / "result.json").exists()
+
+
+def test_auto_finds_two_flights_of_stairs_at_different_headings():
+    """Two flights (30 and 120 deg) in 20% clutter, from the standard model's wide bounds: both
+    found, once each, with their step counts. The second flight used to come out as twice as
+    many half-height steps (a riser on each real one, every other tread on a real tread) and then
+    a second time, whole: the halving move (fit.moves.harmonics) takes it out of that trap."""
+    import math
+    from genfit.cloud import Cloud
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.run import FitConfig, fit
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    a_truth = dict(origin=[1, 2, 0], heading=[math.radians(30)], steps=[6], rise=[0.17], going=[0.28], width=[1.2])
+    b_truth = dict(origin=[5, 1, 0], heading=[math.radians(120)], steps=[8], rise=[0.15], going=[0.30], width=[1.5])
+    a = scan_of("stdlib:stairway", a_truth, 10000, 0.005, 0.0, 1)
+    b = scan_of("stdlib:stairway", b_truth, 12000, 0.005, 0.0, 2)
+    rng = np.random.default_rng(0)
+    both = np.vstack([a, b])
+    clutter = rng.uniform(both.min(0) - 0.3, both.max(0) + 0.3, size=(len(both) // 5, 3))
+    pts = np.vstack([both, clutter])[rng.permutation(len(both) + len(clutter))]
+    pb = compile_problem(load_model("stdlib:stairway"), ScanInfo.of(pts))
+    res = fit(pb, Cloud(pts, "two flights", "", len(pts), 0), FitConfig(noise=0.005, instances="auto", seed=1))
+    assert len(res.instances) == 2
+    found = sorted(res.instances, key=lambda i: i.params["origin"][0])
+    for inst, truth in zip(found, (a_truth, b_truth)):
+        p = inst.params
+        assert p["steps"] == truth["steps"][0]
+        assert abs(p["rise"] - truth["rise"][0]) < 3e-3 and abs(p["going"] - truth["going"][0]) < 3e-3
+        dh = (math.degrees(p["heading"] - truth["heading"][0]) + 180) % 360 - 180
+        assert abs(dh) < 1.0
+
+
+def test_the_pool_tells_which_instance_explained_a_candidates_points():
+    """Duplicates: once a sphere is taken, a candidate on it finds its points are that instance's;
+    a candidate on the other sphere finds none."""
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.pool import Pool
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    a = scan_of("stdlib:sphere", dict(center=[-1.0, 0.0, 0.0], radius=[0.5]), 3000, 0.004, 0.0, 1)
+    b = scan_of("stdlib:sphere", dict(center=[1.2, 0.3, 0.1], radius=[0.3]), 2000, 0.004, 0.0, 2)
+    pts = np.concatenate([a, b])
+    pb = compile_problem(load_model("stdlib:sphere"), ScanInfo.of(pts))
+    pool = Pool(pts, cull=False)
+    ta, tb = np.array([-1.0, 0.0, 0.0, 0.5]), np.array([1.2, 0.3, 0.1, 0.3])
+    inst = pool.take_instance(pb, ta, 0.004, 0.004, 0)
+    assert inst.inliers > 2900 and len(pool.points) < 2100
+    k, n = pool.explained_by(pb, ta + [0.002, 0, 0, 0], 0.01)
+    assert k == 0 and n > 2900
+    assert pool.explained_by(pb, tb, 0.01) == (0, 0)

@@ -58,7 +58,7 @@ def test_an_unsupported_end_column_is_pruned_and_a_supported_one_kept():
     standing at a platform's edge for its rim points) is taken off; the other columns stay."""
     from genfit.fit.moves import IntegerMoves
     from genfit.fit.objective import make_objective, sigma_for_noise
-    from genfit.fit.run import INLIER_SIGMAS
+    from genfit.fit.pool import INLIER_SIGMAS
     from genfit.fit.support import prune
     pb = _row_problem()
     pts = scan_of("stdlib:column_row", dict(count=[4], first=[0.0, 0.0], last=[6.0, 0.0], radius=[0.3],
@@ -76,3 +76,34 @@ def test_an_unsupported_end_column_is_pruned_and_a_supported_one_kept():
     truth = np.array([4, 0.0, 0.0, 6.0, 0.0, 0.3])
     kept, none = prune(pb, obj, mv, truth, near, sigma, INLIER_SIGMAS * sigma, lo, hi, integ, 0)
     assert none == [] and np.array_equal(kept, truth)
+
+
+def test_the_halving_move_leaves_the_half_step_trap():
+    """A flight of 16 half-height steps starting half a going early has a riser on each real riser
+    and every other tread on a real tread; halving the count (every odd riser kept in place), then
+    a short polish, gives the real 8 steps."""
+    import math
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.moves import IntegerMoves
+    from genfit.fit.objective import make_objective
+    from genfit.fit.run import _improve_integers
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    h = math.radians(120)
+    truth = dict(origin=[5, 1, 0], heading=[h], steps=[8], rise=[0.15], going=[0.30], width=[1.5])
+    pts = scan_of("stdlib:stairway", truth, 12000, 0.005, 0.1, 2)
+    pb = compile_problem(load_model("stdlib:stairway"), ScanInfo.of(pts))
+    lo, hi = pb.spec.bounds()
+    names = [p.name for p in pb.spec.free]
+    assert names == ["origin", "heading", "steps", "rise", "going", "width"]
+    u = np.array([math.cos(h), math.sin(h)])
+    trap = np.array([*(np.array([5, 1]) - 0.15 * u), 0.0, h, 16, 0.075, 0.15, 1.5])
+    obj = make_objective(pb)
+    moves = IntegerMoves(pb, lo, hi, pb.spec.integrality())
+    plain = _improve_integers(obj, moves, trap, pts, 0.005 ** 2, None)
+    assert plain[4] > 12  # +-1 moves alone stay in the trap (16 or 17 steps)
+    out = _improve_integers(obj, moves, trap, pts, 0.005 ** 2, None, harmonics=True, lo=lo, hi=hi,
+                            integ=pb.spec.integrality())
+    assert out[4] == 8
+    assert abs(out[5] - 0.15) < 2e-3 and abs(out[6] - 0.30) < 2e-3
+    assert np.linalg.norm(out[:2] - [5, 1]) < 0.03, out  # the trap started 0.15 m away (width polished only briefly)

@@ -325,7 +325,8 @@ def fit_template(problem: FitProblem, cloud, cfg):
     """One template matched to the region (the cloud, already cut to the region of interest)."""
     from genfit.diagnostics import InputError, UsageError
     from genfit.fit.objective import sigma_for_noise
-    from genfit.fit.run import INLIER_SIGMAS, _instance, noise_level
+    from genfit.fit.pool import INLIER_SIGMAS, instance_of
+    from genfit.fit.run import noise_level
     from genfit.fit.freeform import FORMULA
     from genfit.result import FitResult
 
@@ -362,7 +363,7 @@ def fit_template(problem: FitProblem, cloud, cfg):
     e_surface = float(run["measure"]["surface"].value(theta, rows))
     e_points = float(run["measure"]["points"].value(theta, rows))
     d, se = warm_errors(problem, theta, points, sigma)
-    inst, _ = _instance(problem, theta, points, eps, sigma, 0, d=d, se=se)
+    inst, _ = instance_of(problem, theta, points, eps, sigma, 0, d=d, se=se)
     objective = {
         "type": cfg.metric,
         "formula": METRICS[cfg.metric],

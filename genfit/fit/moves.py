@@ -19,14 +19,17 @@ from genfit.jaxcfg import jax, jnp
 _INDEX = re.compile(r"^(.*)\[(\d+)\]$")
 
 
-def _pairs(labels: list[str], shift: int) -> tuple[np.ndarray, np.ndarray]:
-    """Indices (a, b): part a of the old candidate is part b of the new one (`name[k]` -> `name[k+shift]`)."""
+def _pairs(labels: list[str], new_index, family: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (a, b): part a of the old candidate is part b of the new one (`name[k]` ->
+    `name[new_index(k)]`; new_index returns None for a part with no place in the new one), for
+    the parts named `family` only if given."""
     where = {lab: i for i, lab in enumerate(labels)}
     a, b = [], []
     for i, lab in enumerate(labels):
         m = _INDEX.match(lab)
-        if m:
-            j = where.get(f"{m.group(1)}[{int(m.group(2)) + shift}]")
+        if m and (family is None or m.group(1) == family):
+            k = new_index(int(m.group(2)))
+            j = None if k is None else where.get(f"{m.group(1)}[{k}]")
             if j is not None:
                 a.append(i)
                 b.append(j)
@@ -44,25 +47,38 @@ class IntegerMoves:
             any(_INDEX.match(lab) for lab in self.labels)
         if self.ok:
             self._jac = jax.jit(jax.jacfwd(lambda th: self.frames(th)[0]))
+        self.families = sorted({m.group(1) for m in map(_INDEX.match, self.labels) if m})
 
     def neighbours(self, theta: np.ndarray) -> list[np.ndarray]:
         """Candidates with one integer parameter moved by +-1, the other parts kept in place."""
+        return self._moved(theta, lambda n: [(n + d, lambda k, s=s: k + s, None) for d in (-1, 1)
+                                              for s in sorted({0, d})])
+
+    def harmonics(self, theta: np.ndarray) -> list[np.ndarray]:
+        """Candidates with one integer parameter halved (every other part of one name kept in
+        place, the even or the odd ones) or doubled. A flight of twice as many half-height
+        steps has a riser on each real riser and every other tread on a real tread: a trap as
+        deep as the shifted row. Part centres only match to within a fraction of a step here,
+        so these candidates want a polish before they are compared."""
+        return self._moved(theta, lambda n: [(2 * n, lambda k: 2 * k, None)] + [
+            (np.floor((n + 1 - p) / 2), lambda k, p=p: (k - p) // 2 if k % 2 == p else None, fam)
+            for fam in self.families for p in (0, 1)])
+
+    def _moved(self, theta, moves_of) -> list[np.ndarray]:
         if not self.ok:
             return []
         t_old, m_old = (np.asarray(v) for v in self.frames(theta))
         out = []
         for j in self.ints:
-            for delta in (-1, 1):
-                n = theta[j] + delta
-                if n < self.lo[j] or n > self.hi[j]:
+            for n, new_index, fam in moves_of(theta[j]):
+                if n < self.lo[j] or n > self.hi[j] or n == theta[j]:
                     continue
-                for shift in sorted({0, delta}):
-                    cand = theta.copy()
-                    cand[j] = n
-                    a, b = _pairs(self.labels, shift)
-                    x = self._solve(cand, t_old, m_old, a, b)
-                    if x is not None:
-                        out.append(x)
+                cand = theta.copy()
+                cand[j] = n
+                a, b = _pairs(self.labels, new_index, fam)
+                x = self._solve(cand, t_old, m_old, a, b)
+                if x is not None:
+                    out.append(x)
         return out
 
     def _solve(self, cand, t_old, m_old, a, b):
@@ -118,13 +134,15 @@ def weak_end(labels: list[str], active: np.ndarray, support: np.ndarray) -> int 
 
 
 def without_part(moves: IntegerMoves, theta: np.ndarray, part: int, tol: float) -> np.ndarray | None:
-    """The neighbour (moves.neighbours) with one active part fewer in which no part stands where
-    `part` stood (within tol, m): the row shrunk at that end, the others kept in place."""
+    """The neighbour (moves.neighbours) with fewer active parts in which no part stands where
+    `part` stood (within tol, m): the row shrunk at that end, the others kept in place. Of
+    several, the one that loses fewest parts (a stair's step is a riser and a tread)."""
     t_old, m_old = (np.asarray(v) for v in moves.frames(theta))
+    best, kept = None, -1
     for cand in moves.neighbours(theta):
         t_new, m_new = (np.asarray(v) for v in moves.frames(cand))
-        if m_new.sum() != m_old.sum() - 1:
+        if m_new.sum() >= m_old.sum() or m_new.sum() <= kept:
             continue
         if np.all(np.linalg.norm(t_new[m_new] - t_old[part], axis=1) > tol):
-            return cand
-    return None
+            best, kept = cand, int(m_new.sum())
+    return best

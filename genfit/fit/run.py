@@ -16,16 +16,20 @@ from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.moves import IntegerMoves
 from genfit.fit.polish import polish
+from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool, dist_fn as _dist  # noqa: F401  (INLIER_SIGMAS, SHELL: used by callers)
 from genfit.fit.search import anneal_search, distinct
 from genfit.fit.support import prune
-from genfit.fit.uncertainty import standard_errors
 from genfit.problem import FitProblem
-from genfit.result import FitResult, Instance
+from genfit.result import FitResult
 
-INLIER_SIGMAS = 2.5  # a point within 2.5 sigma (about 3 noise levels) of the surface is an inlier
 MAX_PLANES_OUT = 3   # degenerate candidates (fit.degenerate) replaced by a new search, per instance
 POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
-SHELL = 4.0          # --instances auto: the background is counted from 1 to SHELL inlier distances out
+HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
+HARMONIC_TRIES = 2   # of those, the best this many (unpolished) are polished
+MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
+DUPLICATE_RULE = ("a candidate is the same object as an earlier instance when more of the points within its inlier "
+                  "distance were that instance's inliers than are new; it is not reported, and its new inliers are "
+                  "taken out")
 AUTO_RULE = (f"an instance is kept while its inliers >= 2 c + 5 sqrt(c), both for c = chance (the points left, "
              f"spread evenly over their box, within the inlier distance of its surface) and for c = background "
              f"(the points 1 to {SHELL:g} inlier distances from its surface, / {SHELL - 1:g}: what the "
@@ -72,10 +76,6 @@ def _schedule(sigma0: float, sigma_f: float, factor: float = 0.5) -> list[float]
 def _near(problem: FitProblem, theta, points, cut: float) -> np.ndarray:
     d2 = np.asarray(problem.sqdistance(theta, points))
     return points[d2 < cut * cut]
-
-
-def _dist(problem: FitProblem, theta):
-    return lambda q: problem.distance(theta, q)
 
 
 def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig, rng,
@@ -140,7 +140,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
 
     def candidate(cand):
-        theta = stages(_improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible, rho_sub))
+        theta = stages(_improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible, rho_sub, harmonics=True,
+                                         lo=lo, hi=hi, integ=integ))
         # once polished, the parts sit where a move can extend them exactly: try the moves again
         moved = _improve_integers(obj, moves, theta, sub, s2_de, feasible, rho_sub)
         if not np.array_equal(moved, theta):
@@ -177,11 +178,15 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
 
 
 def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasible, rho: float = 0.0,
-                      max_moves: int = 6):
-    """Greedy discrete neighbour moves (see fit.moves) while they lower the objective."""
+                      max_moves: int = 6, harmonics: bool = False, lo=None, hi=None, integ=None):
+    """Greedy discrete neighbour moves (see fit.moves) while they lower the objective; then, if
+    asked, the halved and doubled counts (moves.harmonics), each polished briefly, against the
+    same polish of the candidate itself."""
+    def ok(c):
+        return feasible is None or bool(feasible(c[None])[0])
     v = float(obj.value(theta, points, s2, rho))
     for _ in range(max_moves):
-        cands = [c for c in moves.neighbours(theta) if feasible is None or bool(feasible(c[None])[0])]
+        cands = [c for c in moves.neighbours(theta) if ok(c)]
         if not cands:
             break
         vals = obj.values(np.stack(cands), points, s2, rho)
@@ -189,6 +194,18 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
         if not vals[i] < v:
             break
         theta, v = cands[i], float(vals[i])
+    cands = [c for c in moves.harmonics(theta) if ok(c)] if harmonics else []
+    if cands:  # the two best as they come, polished, against the candidate polished alike
+        raw = obj.values(np.stack(cands), points, s2, rho)
+        cands = [cands[i] for i in np.argsort(raw)[:HARMONIC_TRIES]]
+        base, vb = polish(obj, theta, points, s2, lo, hi, integ, maxiter=HARMONIC_ITERS, rho=rho)
+        best, vbest = theta, vb
+        for c in cands:
+            pc, vc = polish(obj, c, points, s2, lo, hi, integ, maxiter=HARMONIC_ITERS, rho=rho)
+            if vc < vbest and ok(pc):
+                best, vbest = pc, vc
+        if best is not theta:
+            theta = _improve_integers(obj, moves, best, points, s2, feasible, rho, max_moves)
     return theta
 
 
@@ -202,89 +219,6 @@ def chance_inliers(problem: FitProblem, theta, points: np.ndarray, t: float) -> 
     if area <= 0:
         area = vol ** (2 / 3)
     return len(points) / vol * 2 * t * area
-
-
-def _instance(problem: FitProblem, theta, points, eps: float, sigma: float, idx: int,
-              d=None, se=None) -> tuple[Instance, np.ndarray]:
-    """d, se: the points' distances and the standard errors, when the caller has them."""
-    spec = problem.spec
-    lo, hi = spec.bounds()
-    d = np.asarray(problem.distance(theta, points)) if d is None else d
-    inl = d < INLIER_SIGMAS * sigma
-    se = standard_errors(problem, theta, points, sigma, spec.integrality(), lo, hi) if se is None else se
-    names = spec.free
-    stderr, k = {}, 0
-    for p in names:
-        v = se[k:k + p.size]
-        k += p.size
-        vals = [None if not np.isfinite(x) else float(x) for x in v]
-        stderr[p.name] = vals[0] if p.size == 1 else vals
-    for p in spec.params:
-        if not p.free:
-            stderr.setdefault(p.name, 0.0 if p.size == 1 else [0.0] * p.size)
-    score = float(np.sum(np.exp(-(d ** 2) / sigma ** 2)))
-    parts = [{"label": f"{problem.model}_{idx}/{q['label']}", "class": q["class"], "primitive": q["primitive"]}
-             for q in problem.parts(theta)]
-    rms = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else None
-    inst = Instance(f"{problem.model}_{idx}", spec.to_user(theta), stderr, score, int(inl.sum()), rms, parts)
-    return inst, inl
-
-
-class _Pool:
-    """The cloud's points not yet explained (by an instance, or a plane taken out), kept in sync
-    with their grid (fit.grid) when culling: the passes over all of them visit only the cells near
-    the model."""
-
-    def __init__(self, points: np.ndarray, cull: bool):
-        self.all = points
-        self.alive = np.ones(len(points), bool)
-        self.points = points
-        self.grid = CellGrid(points) if cull else None
-
-    def _remove(self, index: np.ndarray) -> None:
-        self.alive[index] = False
-        if self.grid is not None:
-            self.grid.remove(index)
-        self.points = self.all[self.alive]
-
-    def take_out(self, mask: np.ndarray) -> None:
-        """Remove the points `mask` (bool over self.points)."""
-        self._remove(np.flatnonzero(self.alive)[mask])
-
-    def inliers(self, problem: FitProblem, theta, t: float, background: bool = False) -> tuple[np.ndarray, float]:
-        """(bool over self.points: within t of the model, and with background=True its background:
-        the points 1 to SHELL distances t out, scaled to a band of width 2 t, i.e. what its
-        surroundings would put among its inliers; else 0). One pass over the points for both. A
-        real surface stands out of its background (a column of the Theseus-like temple: 12x); fat
-        columns spanning the temple, whose inliers are outliers and rings on the platform and the
-        roof, do not (1.3-1.8x)."""
-        reach = SHELL * t if background else t
-        if self.grid is None:
-            d = np.asarray(problem.distance(theta, self.points))
-            mask, n_shell = d < t, int(np.count_nonzero((d >= t) & (d < reach)))
-        else:
-            nr = self.grid.near(_dist(problem, theta), reach)
-            m = np.zeros(len(self.all), bool)
-            m[nr.index[nr.d < t]] = True
-            mask, n_shell = m[self.alive], int(np.count_nonzero(nr.d >= t))
-        return mask, (n_shell / (SHELL - 1) if background else 0.0)
-
-    def take_instance(self, problem: FitProblem, theta, eps: float, sigma: float, idx: int) -> Instance:
-        """The instance at theta, its inliers removed from the pool."""
-        if self.grid is None:
-            inst, inl = _instance(problem, theta, self.points, eps, sigma, idx)
-            self.take_out(inl)
-            return inst
-        # beyond 6 sigma a point carries exp(-36) of the score and none of the errors' weight
-        nr = self.grid.near(_dist(problem, theta), 6 * sigma)
-        inst, inl = _instance(problem, theta, nr.points, eps, sigma, idx, d=nr.d)
-        self._remove(nr.index[inl])
-        return inst
-
-    def describe(self) -> dict | None:
-        g = self.grid
-        return None if g is None else {"cell_m": g.h, "cells": g.n_cells, "rule": "cells whose centre lies "
-                                       "beyond cut + half their diagonal hold no point within cut"}
 
 
 def noise_level(points: np.ndarray, cfg: FitConfig, rng) -> tuple[float, str]:
@@ -312,9 +246,11 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                          file=cloud.path)
     eps, eps_src = noise_level(points, cfg, rng)
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
-    pool = _Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS)
-    instances, runs, stop, planes_out = [], [], None, []
-    for idx in range(n_max):
+    pool = Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS)
+    instances, runs, stop, planes_out, duplicates = [], [], None, [], []
+    for idx in range(n_max + MAX_DUPLICATES):
+        if len(instances) >= n_max or len(duplicates) > MAX_DUPLICATES:
+            break
         remaining = pool.points
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
@@ -339,7 +275,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
             pool.take_out(piece.band)
             remaining = pool.points
             if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
-                if idx == 0:
+                if not instances:
                     raise FitFailure(f"no instance of {problem.model} found: every candidate lay on a plane of the "
                                      "scan, and once the planes are taken out too few points are left",
                                      file=cloud.path, hint="the scan may hold only planar structure; check --roi")
@@ -348,7 +284,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
         if rejected:
-            if idx == 0:
+            if not instances:
                 why = (f"hardly more than the {chance:.0f} that points spread evenly over the scan's box would put "
                         "within the same distance" if by_chance else
                         f"hardly more than the {background:.0f} that the points around it would put there"
@@ -358,7 +294,15 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                  file=cloud.path, hint="check --noise, the units of the cloud, or narrow --bound")
             stop = {"instance": idx, "inliers": n_in, "chance": chance, "background": background}
             break
-        inst = pool.take_instance(problem, run["theta"], eps, run["sigma"], idx)
+        k, n_old = pool.explained_by(problem, run["theta"], thr)
+        if n_old > n_in:  # mostly an earlier instance's points: the same object again
+            duplicates.append({"candidate": idx, "duplicate_of": instances[k].id, "inliers_new": n_in,
+                               "inliers_of_it": n_old})
+            _say(cfg, f"instance {idx}: a duplicate of {instances[k].id} ({n_old} of its inliers against "
+                      f"{n_in} new ones); its new inliers are taken out")
+            pool.take_out(near)
+            continue
+        inst = pool.take_instance(problem, run["theta"], eps, run["sigma"], len(instances))
         instances.append(inst)
         runs.append(run)
     t_end = time.perf_counter()
@@ -380,4 +324,6 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                **({"auto_stop": {**stop, "rule": AUTO_RULE}}
                                   if stop and cfg.instances == "auto" else {}),
                                **({"planes_taken_out": {"rule": PLANE_RULE, "planes": planes_out}}
-                                  if planes_out else {})})
+                                  if planes_out else {}),
+                               **({"duplicates": {"rule": DUPLICATE_RULE, "candidates": duplicates}}
+                                  if duplicates else {})})
