@@ -25,6 +25,7 @@ from _common import write_result  # noqa: E402
 from genfit.cloud import Cloud  # noqa: E402
 from genfit.compiler.lower import compile_problem  # noqa: E402
 from genfit.compiler.sample import synthetic_scan  # noqa: E402
+from genfit.diagnostics import FitFailure  # noqa: E402
 from genfit.fit.run import FitConfig, fit  # noqa: E402
 from genfit.load import load_model  # noqa: E402
 from genfit.problem import ScanInfo  # noqa: E402
@@ -63,13 +64,18 @@ def run_case(name: str, reps: int, n: int) -> dict:
     truth = _components(name, {k: (v[0] if len(v) == 1 else v) for k, v in case["truth"].items()},
                         {k: (0.0 if len(v) == 1 else [0.0] * len(v)) for k, v in case["truth"].items()})
     hits = {k: 0 for k in truth}
-    used, times, wrong, wrong_counts = 0, [], 0, []
+    used, times, wrong, wrong_counts, failed = 0, [], 0, [], []
     z = {k: [] for k in truth}
     for r in range(reps):
         pts = synthetic_scan(sampler.parts(np.zeros(0)), n, case["noise"], case["outliers"], np.random.default_rng(1000 + r))
         pb = compile_problem(prog, ScanInfo.of(pts), sets=case["sets"])
         t = time.perf_counter()
-        res = fit(pb, Cloud(pts, name, "", len(pts), 0), FitConfig(seed=r))
+        try:
+            res = fit(pb, Cloud(pts, name, "", len(pts), 0), FitConfig(seed=r))
+        except FitFailure as e:  # a search failure too, not a stderr question
+            times.append(time.perf_counter() - t)
+            failed.append({"rep": r, "message": str(e).splitlines()[0]})
+            continue
         times.append(time.perf_counter() - t)
         inst = res.instances[0]
         if inst.params.get("count", inst.params.get("steps")) != case["truth"].get("count", case["truth"].get("steps"))[0]:
@@ -90,6 +96,7 @@ def run_case(name: str, reps: int, n: int) -> dict:
     rows = [{"parameter": k, "within_2se": hits[k] / max(used, 1),
              "rms_z": float(np.sqrt(np.mean(np.square(z[k])))) if z[k] else None} for k in truth]
     return {"model": name, "reps": reps, "points": n, "used": used, "wrong_count": wrong, "wrong_counts": wrong_counts,
+            "failed": failed,
             "median_fit_s": float(np.median(times)), "parameters": rows,
             "worst_within_2se": min(r["within_2se"] for r in rows)}
 
@@ -108,8 +115,8 @@ def main(argv=None) -> dict:
         for r in c["parameters"]:
             rz = "-" if r["rms_z"] is None else f"{r['rms_z']:.2f}"
             print(f"{c['model']:>11} {r['parameter']:>10} {r['within_2se']:>11.0%} {rz:>6}")
-        print(f"{c['model']:>11}: {c['used']}/{c['reps']} fits with the right count, worst parameter "
-              f"{c['worst_within_2se']:.0%} within 2 se, median fit {c['median_fit_s']:.1f} s")
+        print(f"{c['model']:>11}: {c['used']}/{c['reps']} fits with the right count ({len(c['failed'])} found nothing), "
+              f"worst parameter {c['worst_within_2se']:.0%} within 2 se, median fit {c['median_fit_s']:.1f} s")
     return {"benchmark": "uncertainty", "cases": out}
 
 

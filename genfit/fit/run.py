@@ -24,6 +24,7 @@ from genfit.result import FitResult
 
 MAX_PLANES_OUT = 3   # degenerate candidates (fit.degenerate) replaced by a new search, per instance
 POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
+FINAL_PRIOR = 0.1    # the share of the area prior kept in the last polish, over all the points near the model
 HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
 HARMONIC_TRIES = 2   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
@@ -158,12 +159,15 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         near = grid.near(_dist(problem, best), 6 * sigma_f).points if grid else _near(problem, best, points, 6 * sigma_f)
         size = max(size, int(1.2 * len(near)))  # the score below reuses the same compiled size
         if len(near):
-            # paper 1's sum alone: the area prior chose the extents; its constant pull on the surface
-            # area would bias radii by about one standard error at 50k points (benchmarks/uncertainty.py)
-            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=0.0, size=size)
+            # paper 1's sum and a tenth of the area prior: the whole prior's constant pull on the
+            # surface area would bias radii by about one standard error at 50k points
+            # (benchmarks/uncertainty.py); without any, an extent the data do not bound (a tread's
+            # width beyond its last points) drifts in the flat landscape
+            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=FINAL_PRIOR * rho_all, size=size)
     if moves.ok:  # repeated parts: a row's ends without data of their own come off (fit.support)
         near = _near(problem, best, points, 6 * sigma_f) if near is None else near
-        best, pruned = prune(problem, obj, moves, best, near, sigma_f, INLIER_SIGMAS * sigma_f, lo, hi, integ, size)
+        best, pruned = prune(problem, obj, moves, best, near, sigma_f, INLIER_SIGMAS * sigma_f, lo, hi, integ, size,
+                             rho=FINAL_PRIOR * rho_all)
         if pruned:
             history.append({"stage": "pruned", "parts": pruned})
     if grid is not None:  # the points beyond 6 sigma count 1 each (to within exp(-36))

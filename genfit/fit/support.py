@@ -25,10 +25,10 @@ def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np
 
 
 def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray, sigma: float, t: float,
-          lo, hi, integ, size: int, max_parts: int = 3) -> tuple[np.ndarray, list[str]]:
+          lo, hi, integ, size: int, max_parts: int = 3, rho: float = 0.0) -> tuple[np.ndarray, list[str]]:
     """Repeated parts at a row's end with hardly any data of their own (under moves.WEAK of their
     siblings' median inliers within t, the inlier distance) are taken off and the rest polished
-    again at sigma. The objective can prefer them: an open tube standing at a platform's edge
+    again at sigma (with the area prior's density rho). The objective can prefer them: an open tube standing at a platform's edge
     collects the platform's and the roof's points along its two rims (~100-200 at 2M points) and
     costs only the area prior."""
     pruned: list[str] = []
@@ -45,5 +45,5 @@ def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray
         if cand is None:
             break
         pruned.append(problem.part_labels[weak])
-        theta, _ = polish(obj, cand, near, sigma ** 2, lo, hi, integ, rho=0.0, size=size)
+        theta, _ = polish(obj, cand, near, sigma ** 2, lo, hi, integ, rho=rho, size=size)
     return theta, pruned
