@@ -201,6 +201,11 @@ def test_cli_pipeline_and_errors(tmp_path):
     assert len(rep2["planes"]) == 6 and len(rep2["thresholds"]["refit"]) == 6
     r = run_cli("regularize", tmp_path / "m.obj", "-o", tmp_path / "x.ply", "--delta1", "120")
     assert r.returncode == 2 and "--delta1" in r.stderr and not (tmp_path / "x.ply").exists()
+    r = run_cli("regularize", tmp_path / "m.obj", "-o", tmp_path / "x.ply", "--delta2", "-0.01")
+    assert r.returncode == 2 and "--delta2" in r.stderr and not (tmp_path / "x.ply").exists()
+    r = run_cli("regularize", tmp_path / "m.obj", "-o", tmp_path / "x.ply", "--cloud", tmp_path / "missing.ply")
+    assert r.returncode == 1 and "missing.ply" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.ply").exists()
     r = run_cli("compare", tmp_path / "r.ply", "--reference", tmp_path / "truth.stl", "-o", tmp_path / "cmp")
     assert r.returncode == 0, r.stderr
     res = json.loads((tmp_path / "cmp" / "compare.json").read_text())

@@ -202,8 +202,8 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
     if cands:  # the two best as they come, polished, against the candidate polished alike
         raw = obj.values(np.stack(cands), points, s2, rho)
         cands = [cands[i] for i in np.argsort(raw)[:HARMONIC_TRIES]]
-        base, vb = polish(obj, theta, points, s2, lo, hi, integ, maxiter=HARMONIC_ITERS, rho=rho)
-        best, vbest = theta, vb
+        _, vbest = polish(obj, theta, points, s2, lo, hi, integ, maxiter=HARMONIC_ITERS, rho=rho)
+        best = theta
         for c in cands:
             pc, vc = polish(obj, c, points, s2, lo, hi, integ, maxiter=HARMONIC_ITERS, rho=rho)
             if vc < vbest and ok(pc):

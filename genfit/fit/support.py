@@ -28,9 +28,9 @@ def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray
           lo, hi, integ, size: int, max_parts: int = 3, rho: float = 0.0) -> tuple[np.ndarray, list[str]]:
     """Repeated parts at a row's end with hardly any data of their own (under moves.WEAK of their
     siblings' median inliers within t, the inlier distance) are taken off and the rest polished
-    again at sigma (with the area prior's density rho). The objective can prefer them: an open tube standing at a platform's edge
-    collects the platform's and the roof's points along its two rims (~100-200 at 2M points) and
-    costs only the area prior."""
+    again at sigma (with the area prior's density rho). The objective can prefer them: an open
+    tube standing at a platform's edge collects the platform's and the roof's points along its two
+    rims (~100-200 at 2M points) and costs only the area prior."""
     pruned: list[str] = []
     if not moves.ok or len(near) == 0:
         return theta, pruned

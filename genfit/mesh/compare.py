@@ -61,9 +61,10 @@ def surface_distance(mesh, pts: np.ndarray, samples: int = 500_000, seed: int = 
     surface samples nearest to the point and those around its 4 nearest vertices (thin triangles
     get few samples, but they have vertices); the distance is the minimum of the exact
     point-triangle distances over the candidates."""
+    import trimesh
     from trimesh.triangles import closest_point
     tri = np.asarray(mesh.triangles)
-    dense, face = _sample(mesh, samples, seed)
+    dense, face = trimesh.sample.sample_surface(mesh, samples, seed=seed)
     _, js = cKDTree(dense).query(pts, 8, workers=-1)
     _, jv = cKDTree(mesh.vertices).query(pts, 4, workers=-1)
     vf = np.asarray(mesh.vertex_faces)  # padded with -1
@@ -76,11 +77,6 @@ def surface_distance(mesh, pts: np.ndarray, samples: int = 500_000, seed: int = 
             q = closest_point(tri[f[ok]], pts[ok])
             best[ok] = np.minimum(best[ok], np.linalg.norm(q - pts[ok], axis=1))
     return best
-
-
-def _sample(mesh, n: int, seed: int):
-    import trimesh
-    return trimesh.sample.sample_surface(mesh, n, seed=seed)
 
 
 def compare(mesh, ref, samples: int = 200_000, band: float | None = None, seed: int = 0) -> dict:

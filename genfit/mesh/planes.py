@@ -200,20 +200,18 @@ def _merge(planes, vertices, faces, adj, d1, d2):
     return planes
 
 
-
-
-
 def refit_to_cloud(planes: list[Plane], surface: np.ndarray, label: np.ndarray, cloud: np.ndarray,
-                   max_move: float, max_turn_deg: float, rounds: int = 4, min_points: int = 200) -> list[dict]:
+                   max_move: float, max_turn_deg: float, rounds: int = 4,
+                   min_points: int = 200) -> tuple[list[dict], dict]:
     """Each plane refitted, in place, by least squares to the scan's own points on its face.
 
     The mesh comes from the denoised cloud, whose filter leaves a bias of a few tenths of a
     millimetre near edges and holes; the scan itself is unbiased, and a face holds many more of
     its points. A point serves plane k when the nearest vertex of the regularised surface
     (`surface`, with its plane per vertex in `label`; -1 where none, or where only a looser rule
-    gave one) lies on plane k, when it lies
-    within 2.5 sigma of the plane, and when, seen along the plane's normal, it is farther than
-    3 sigma from every other vertex within 3 sigma of the plane: a neighbouring face's points
+    gave one) lies on plane k, when it lies within 2.5 sigma of the plane, and when, seen along
+    the plane's normal, it is farther than 3 sigma from every other vertex within 3 sigma of the
+    plane: a neighbouring face's points
     that reach into plane k's slab lie over that face's own vertices, while plane k's points are
     dropped there alike on both sides of it. sigma is the points' own robust spread about the
     plane, re-estimated each round. A refit that moves the plane by more than max_move or turns it
@@ -278,7 +276,7 @@ def refit_to_cloud(planes: list[Plane], surface: np.ndarray, label: np.ndarray, 
 CHI2_2DOF_99 = 9.21
 
 
-def _normal_var(scatter: np.ndarray, normal: np.ndarray, sigma: float) -> float:
+def _normal_var(scatter: np.ndarray, sigma: float) -> float:
     """Variance (rad^2, both tilt axes together) of a least-squares plane's normal: sigma^2 over
     the points' spread along each in-plane axis."""
     ev = np.linalg.eigvalsh(scatter)
@@ -297,15 +295,15 @@ def snap_parallel(planes: list[Plane], stats: dict) -> list[list[int]]:
     order = sorted(stats, key=lambda k: -np.trace(stats[k][1]))
     classes: list[list[int]] = []
     for k in order:
-        c, S, sig = stats[k]
+        _, S, sig = stats[k]
         n = planes[k].normal
-        var = _normal_var(S, n, sig)
+        var = _normal_var(S, sig)
         for cl in classes:
             Sc = sum(stats[j][1] for j in cl)
             nc = np.linalg.eigh(Sc)[1][:, 0]
             sc = float(np.sqrt(np.mean([stats[j][2] ** 2 for j in cl])))
             ang = np.arccos(min(1.0, abs(float(n @ nc))))
-            if ang ** 2 < CHI2_2DOF_99 * (var + _normal_var(Sc, nc, sc)):
+            if ang ** 2 < CHI2_2DOF_99 * (var + _normal_var(Sc, sc)):
                 cl.append(k)
                 break
         else:

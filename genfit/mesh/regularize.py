@@ -82,6 +82,18 @@ def _intersect(p: Plane, q: Plane) -> tuple[np.ndarray, np.ndarray] | None:
     return x, d
 
 
+def _height(vertices, rows, cols, N, D) -> np.ndarray:
+    """|distance| of vertex rows[i] to plane cols[i]."""
+    return np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols])
+
+
+def _along(points, x0, d) -> tuple[np.ndarray, np.ndarray]:
+    """(t, dist): each point's position along the line x0 + t d and its distance from it."""
+    r = points - x0
+    t = r @ d
+    return t, np.linalg.norm(r - np.outer(t, d), axis=1)
+
+
 def regularize(vertices: np.ndarray, faces: np.ndarray, rng=None, cloud: np.ndarray | None = None,
                delta1_deg: float | None = None, delta2: float | None = None, parallel: bool = True) -> Regularized:
     """Planes, projection, lines (see the module's docstring). cloud: the scan's points, to
@@ -157,8 +169,7 @@ def _labels(vertices, faces, face_plane, edges, N, D, h_max, island_height):
         k = np.concatenate([lb[m1], la[m2]])
         if not len(v):
             break
-        h = np.abs(np.einsum("ij,ij->i", vertices[v], N[k]) - D[k])
-        near = h < h_max
+        near = _height(vertices, v, k, N, D) < h_max
         if not near.any():
             break
         new = _nearest(nv, v[near], k[near], vertices, N, D)
@@ -186,22 +197,16 @@ def _islands(label, edges, vertices, N, D, h_max) -> None:
     _, comp = connected_components(g, directed=False)
     size = np.bincount(comp[un], minlength=comp.max() + 1)
     small = un & (size[comp] <= ISLAND)
-    # the planes around each small group, given to each of its vertices
+    # the planes around each small group (groups renumbered 0..g-1), given to each of its vertices
+    groups, gid = np.unique(comp[small], return_inverse=True)
+    touch = np.zeros((len(groups), len(N)), bool)
     m1, m2 = small[a] & (label[b] >= 0), small[b] & (label[a] >= 0)
-    grp = np.concatenate([comp[a[m1]], comp[b[m2]]])
-    k = np.concatenate([label[b[m1]], label[a[m2]]])
-    if not len(grp):
-        return
-    pairs = np.unique(np.c_[grp, k], axis=0)
+    touch[np.searchsorted(groups, comp[a[m1]]), label[b[m1]]] = True
+    touch[np.searchsorted(groups, comp[b[m2]]), label[a[m2]]] = True
     members = np.nonzero(small)[0]
-    order = np.argsort(comp[members])
-    members = members[order]
-    starts = np.searchsorted(comp[members], pairs[:, 0])
-    ends = np.searchsorted(comp[members], pairs[:, 0], side="right")
-    rows = np.concatenate([members[s:e] for s, e in zip(starts, ends)])
-    cols = np.concatenate([np.full(e - s, kk) for s, e, kk in zip(starts, ends, pairs[:, 1])])
-    h = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols])
-    near = h < h_max
+    i, cols = np.nonzero(touch[gid])
+    rows = members[i]
+    near = _height(vertices, rows, cols, N, D) < h_max
     new = _nearest(nv, rows[near], cols[near], vertices, N, D)
     take = un & (new >= 0)
     label[take] = new[take]
@@ -212,8 +217,7 @@ def _nearest(nv, rows, cols, vertices, N, D) -> np.ndarray:
     label = np.full(nv, -1)
     if not len(rows):
         return label
-    h = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols])
-    order = np.lexsort((h, rows))
+    order = np.lexsort((_height(vertices, rows, cols, N, D), rows))
     r = rows[order]
     first = np.r_[True, r[1:] != r[:-1]]
     label[r[first]] = cols[order][first]
@@ -235,9 +239,8 @@ def _lines(vertices, planes, label, delta1_deg, beta) -> list[Line]:
             x0, dvec = g
             ext = []
             for k in (i, j):
-                r = member[k] - x0
-                t = r @ dvec
-                near = np.linalg.norm(r - np.outer(t, dvec), axis=1) < 2 * beta
+                t, dist = _along(member[k], x0, dvec)
+                near = dist < 2 * beta
                 if near.sum() < 5:
                     break
                 ext.append((t[near].min(), t[near].max()))
@@ -275,9 +278,7 @@ def _drop_chamfers(planes, vertices, faces, delta1_deg, beta) -> tuple[list[Plan
                     continue
                 if abs(nk @ g[1]) > s1 or max(abs(nk @ p.normal), abs(nk @ q.normal)) > np.cos(np.radians(delta1_deg)):
                     continue  # not in the span of the two normals, or one of the two planes again
-                r = vs - g[0]
-                t = r @ g[1]
-                dist = np.linalg.norm(r - np.outer(t, g[1]), axis=1)
+                t, dist = _along(vs, *g)
                 near = dist < 2 * beta
                 if near.mean() >= 0.9 and np.ptp(t[near]) > 3 * 2 * beta:
                     chamfer = True
@@ -297,15 +298,13 @@ def _band_labels(vertices, label, lines, N, D, beta, h_max, rounded) -> int:
     that far)."""
     rows, cols = [np.nonzero(label >= 0)[0]], [label[label >= 0]]
     for ln in lines:
-        r = vertices - ln.point
-        t = r @ ln.direction
-        dist = np.linalg.norm(r - np.outer(t, ln.direction), axis=1)
+        t, dist = _along(vertices, ln.point, ln.direction)
         near = np.nonzero((dist < 2 * beta) & (t >= ln.extent[0]) & (t <= ln.extent[1]))[0]
         for k in ln.planes:
             rows.append(near)
             cols.append(np.full(len(near), k))
     rows, cols = np.concatenate(rows), np.concatenate(cols)
-    h = np.abs(np.einsum("ij,ij->i", vertices[rows], N[cols]) - D[cols])
+    h = _height(vertices, rows, cols, N, D)
     near = (h < h_max) | (cols == label[rows]) | (rounded[rows] & (h < beta))
     new = _nearest(len(vertices), rows[near], cols[near], vertices, N, D)
     changed = (new >= 0) & (new != label)
