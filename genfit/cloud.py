@@ -48,13 +48,21 @@ class Cloud:
 RECENTRE_BEYOND = 1000.0  # m: farther than this from the origin, a cloud is fitted about its own centre
 
 
+def bbox(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of (n, 3) points, a column at a time: numpy's min over axis 0 of an (n, 3) array
+    runs a strided loop 7x slower (2M points: 0.14 s for both against 0.02 s)."""
+    lo = np.array([points[:, i].min() for i in range(points.shape[1])])
+    hi = np.array([points[:, i].max() for i in range(points.shape[1])])
+    return lo, hi
+
+
 def choose_origin(points: np.ndarray) -> tuple[float, float, float]:
     """Where to re-centre: the box centre rounded to whole metres when the cloud lies more than
     RECENTRE_BEYOND from the origin (georeferenced scans: UTM easting/northing), else the origin.
     In float32 a 5e6 m coordinate resolves only 0.5 m; about the centre it resolves microns."""
     if len(points) == 0:
         return (0.0, 0.0, 0.0)
-    c = (points.min(0) + points.max(0)) / 2
+    c = sum(bbox(points)) / 2
     if float(np.abs(c).max()) <= RECENTRE_BEYOND:
         return (0.0, 0.0, 0.0)
     return tuple(float(v) for v in np.round(c))
@@ -199,21 +207,85 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
     return Cloud(np.ascontiguousarray(pts), str(path), file_sha256(p), n_read, int((~finite).sum()), n_roi)
 
 
+LOCAL_NOISE_POINTS = 500_000  # above this, neighbourhoods are searched in blocks (estimate_noise)
+
+
 def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000) -> float:
     """Noise level (m) from local plane fits: median thickness of k-neighbourhoods, calibrated so a
-    plane with Gaussian noise of std s returns s."""
+    plane with Gaussian noise of std s returns s.
+
+    The m neighbourhoods come from a k-d tree over every point or, for clouds above
+    LOCAL_NOISE_POINTS, over blocks of 3 x 3 x 3 cells around 100 random cells, m / 100 queries
+    from each centre cell: the same full-density neighbourhoods (a query's k nearest within the
+    block are its k nearest in the cloud when the k-th lies within one cell side) for a tree of
+    ~15% of the points (the 2M-point temple: 0.3 s in all instead of 0.8 s)."""
     from scipy.spatial import cKDTree
     n = len(points)
     if n < k + 1:
         return 0.0
-    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)  # 2x faster to build, same answers
-    q = points[rng.choice(n, size=min(m, n), replace=False)]
+    pool, q = points, points[rng.choice(n, size=min(m, n), replace=False)]
+    if n > LOCAL_NOISE_POINTS:
+        pool, q = _blocks(points, rng, m)
+    tree = cKDTree(pool, balanced_tree=False, compact_nodes=False)  # 2x faster to build, same answers
     _, idx = tree.query(q, k=k)
-    nb = points[idx]
+    nb = pool[idx]
     nb = nb - nb.mean(axis=1, keepdims=True)
     cov = np.einsum("mki,mkj->mij", nb, nb) / (k - 1)
     lam = np.linalg.eigvalsh(cov)[:, 0]
     return float(np.sqrt(np.median(np.maximum(lam, 0))) * _CAL[k])
+
+
+def cell_keys(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(key per point, cells per axis) of the cubic cells of side h over the box lo..hi."""
+    ijk = np.floor((points - lo) / h).astype(np.int64)
+    dims = np.floor((hi - lo) / h).astype(np.int64) + 1
+    return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2], dims
+
+
+def occupied_cells(keys: np.ndarray, dims: np.ndarray) -> int:
+    """How many distinct cells the keys name: a bitmap of every cell of the box when it is small
+    enough (one pass; a 40 m temple at 0.25 m cells is 1M cells), else a sort."""
+    if not len(keys):
+        return 0
+    total = int(np.prod(dims.astype(float)))
+    if total <= 1 << 27:
+        seen = np.zeros(total, bool)
+        seen[keys] = True
+        return int(np.count_nonzero(seen))
+    return int(len(np.unique(keys)))
+
+
+def _blocks(points: np.ndarray, rng: np.random.Generator, m: int, seeds: int = 100,
+            per_cell: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """(the points of 3 x 3 x 3 cells around `seeds` random points' cells, m queries from those
+    centre cells). Cells hold about `per_cell` points where there are points (the side from the
+    box, then once from the occupancy it gives, as on a surface), so a query's k nearest lie
+    within one side of it."""
+    n = len(points)
+    lo, hi = bbox(points)
+    ext = hi - lo
+    h = max(float(np.cbrt(np.prod(np.maximum(ext, 1e-3 * ext.max() + 1e-12)) * per_cell / n)), 1e-9)
+    keys, dims = cell_keys(points, lo, hi, h)
+    h *= float(np.sqrt(per_cell * occupied_cells(keys, dims) / n))
+    keys, dims = cell_keys(points, lo, hi, h)
+    centre = keys[rng.choice(n, size=seeds, replace=False)]
+    ijk = np.stack([centre // (dims[1] * dims[2]), centre // dims[2] % dims[1], centre % dims[2]], axis=1)
+    off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    nb = (ijk[:, None, :] + off[None]).reshape(-1, 3)
+    nb = nb[((nb >= 0) & (nb < dims)).all(1)]
+    wanted = np.zeros(int(np.prod(dims.astype(float))), bool) if np.prod(dims.astype(float)) <= 1 << 27 else None
+    nb_keys = (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2]
+    if wanted is None:
+        in_block, is_centre = np.isin(keys, nb_keys), np.isin(keys, centre)
+    else:
+        wanted[nb_keys] = True
+        in_block = wanted[keys]
+        wanted[:] = False
+        wanted[centre] = True
+        is_centre = wanted[keys]
+    pool = points[in_block]
+    cand = np.flatnonzero(is_centre[in_block])
+    return pool, pool[rng.choice(cand, size=min(m, len(cand)), replace=False)]
 
 
 # median of the smallest eigenvalue of a k-point planar Gaussian neighbourhood, as a fraction of s^2

@@ -28,7 +28,8 @@ class ScanInfo:
 
     @staticmethod
     def of(points: np.ndarray) -> "ScanInfo":
-        lo, hi = points.min(axis=0), points.max(axis=0)
+        from genfit.cloud import bbox
+        lo, hi = bbox(points)
         return ScanInfo(tuple(float(v) for v in lo), tuple(float(v) for v in hi))
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from genfit.cloud import bbox, cell_keys, occupied_cells
 from genfit.fit.objective import pad_points
 
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
@@ -41,21 +42,18 @@ class CellGrid:
         given = h is not None
         self.points = np.asarray(points, float)
         n = len(self.points)
-        self.lo = self.points.min(0) if n else np.zeros(3)
-        self.points_hi = self.points.max(0) if n else np.ones(3)
+        self.lo, self.points_hi = bbox(self.points) if n else (np.zeros(3), np.ones(3))
         ext = self.points_hi - self.lo
         if not given:
             h = max(float(np.cbrt(np.prod(np.maximum(ext, 1e-3 * ext.max() + 1e-12)) * POINTS_PER_CELL / max(n, 1))),
                     1e-9)  # a first guess from the box; then refined by the occupancy it gives
-        for attempt in range(3):
-            keys = self._keys(h)
-            order = np.argsort(keys, kind="stable")
-            k = keys[order]
-            n_cells = int(np.count_nonzero(k[1:] != k[:-1])) + 1 if n else 1
-            per = n / n_cells
+        for attempt in range(3):  # the occupancy of a size is counted without sorting; one sort at the end
+            keys, dims = self._keys(h)
+            per = n / max(occupied_cells(keys, dims), 1)
             if given or attempt == 2 or 0.5 < per / POINTS_PER_CELL < 2:
                 break
             h *= float(np.sqrt(POINTS_PER_CELL / per))  # surface scans: points per cell grow as h^2
+        order = np.argsort(keys)  # within a cell the order does not matter
         self.h = float(h)
         self.order = order                      # sorted position -> index into the cloud
         self.sorted = self.points[order]
@@ -70,10 +68,8 @@ class CellGrid:
         self.n_alive = n
         self._inv = None                        # cloud index -> sorted position, when first needed
 
-    def _keys(self, h: float) -> np.ndarray:
-        ijk = np.floor((self.points - self.lo) / h).astype(np.int64)
-        dims = np.floor((self.points_hi - self.lo) / h).astype(np.int64) + 1
-        return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    def _keys(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        return cell_keys(self.points, self.lo, self.points_hi, h)
 
     @property
     def n_cells(self) -> int:

@@ -55,14 +55,21 @@ class IntegerMoves:
                                               for s in sorted({0, d})])
 
     def harmonics(self, theta: np.ndarray) -> list[np.ndarray]:
-        """Candidates with one integer parameter halved (every other part of one name kept in
-        place, the even or the odd ones) or doubled. A flight of twice as many half-height
-        steps has a riser on each real riser and every other tread on a real tread: a trap as
-        deep as the shifted row. Part centres only match to within a fraction of a step here,
-        so these candidates want a polish before they are compared."""
-        return self._moved(theta, lambda n: [(2 * n, lambda k: 2 * k, None)] + [
-            (np.floor((n + 1 - p) / 2), lambda k, p=p: (k - p) // 2 if k % 2 == p else None, fam)
-            for fam in self.families for p in (0, 1)])
+        """Candidates with one integer parameter halved or cut to a third (every other or every
+        third part of one name kept in place, at each offset), doubled or tripled. A flight of
+        twice as many half-height steps has a riser on each real riser and every other tread on a
+        real tread: a trap as deep as the shifted row. So is a row of thin columns at a third, or
+        two thirds, of the real spacing (the 2M-point temple, 2 of 10 seeds): a third of it is the
+        real row or every other column of it, which doubling completes (see run._improve_integers,
+        which tries these twice in a row). Part centres only match to within a fraction of a
+        step here, so these candidates want a polish before they are compared."""
+        def moves_of(n):
+            out = [(2 * n, lambda k: 2 * k, None), (3 * n - 2, lambda k: 3 * k, None)]
+            for q in (2, 3):
+                out += [(np.floor((n + q - 1 - p) / q), lambda k, p=p, q=q: (k - p) // q if k % q == p else None, fam)
+                        for fam in self.families for p in range(q)]
+            return out
+        return self._moved(theta, moves_of)
 
     def _moved(self, theta, moves_of) -> list[np.ndarray]:
         if not self.ok:
@@ -102,7 +109,8 @@ class IntegerMoves:
 
         u0 = np.clip(cand[cont], lo, hi)
         try:
-            r = least_squares(res, u0, jac=jac, bounds=(lo, hi), max_nfev=30)
+            # dogbox: 2 evaluations for these (linear) targets; scipy 1.17's trf stopped at 30, 5e-6 short of a bound
+            r = least_squares(res, u0, jac=jac, bounds=(lo, hi), max_nfev=30, method="dogbox")
         except ValueError:
             return None
         out = cand.copy()

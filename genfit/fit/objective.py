@@ -7,6 +7,7 @@ from typing import Callable
 
 import numpy as np
 
+from genfit.cloud import bbox
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
@@ -69,6 +70,7 @@ class Objective:
     _value: Callable
     _vg: Callable
     _batch: Callable
+    _curv: Callable | None = None
 
     def value(self, theta, points, s2, rho=0.0, size: int = 0):
         """size: pad to at least padded_size(size), so that changing subsets of one pool share a
@@ -100,6 +102,17 @@ class Objective:
         p, w = pad_points(points, size)
         return self._vg(theta, p, s2, w, rho)
 
+    def curvature(self, theta, points, s2, basis, rho=0.0, size: int = 0, single: bool = False):
+        """(gradient (k,), Gauss-Newton Hessian (k, k), violation) of the robust objective along the
+        k rows of `basis` (unit vectors of the free parameters), for fit.polish.newton. The
+        points' part in float32 when `single` (see `single_ok`; about 3x faster on XLA CPU, and
+        its rounding moves the optimum by ~1e-6 sigma); the area prior's part in float64."""
+        p, w = pad_points(points, size)
+        dt = np.float32 if single else np.float64
+        g, H, v = self._curv(np.asarray(theta, dt), p.astype(dt), dt(s2), w.astype(dt),
+                             np.asarray(basis, dt), np.asarray(theta, float), float(rho), np.asarray(basis, float))
+        return np.asarray(g, float), np.asarray(H, float), float(v)
+
 
 def single_ok(points: np.ndarray, sigma: float) -> bool:
     """Whether float32 resolves the points' coordinates (relative to the problem's origin) to
@@ -111,7 +124,8 @@ def single_ok(points: np.ndarray, sigma: float) -> bool:
 def box_volume(points: np.ndarray) -> float:
     """Volume of the points' box (m^3), each side at least 1% of the diagonal, so a flat scan
     still has a volume."""
-    ext = points.max(0) - points.min(0)
+    lo, hi = bbox(points)
+    ext = hi - lo
     ext = np.maximum(ext, 0.01 * float(np.linalg.norm(ext)) + 1e-12)
     return float(np.prod(ext))
 
@@ -155,4 +169,33 @@ def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
     batch = jax.jit(lambda thetas, *a: chunked_map(lambda t: f(t, *a), thetas))
     # not jax.value_and_grad: on XLA CPU its fused program returned NaN gradients for some point
     # counts (a stairway, 27,555 padded points) where jit(grad) is finite; one more forward pass
-    return Objective(kind, value, lambda *a: (value(*a), grad(*a)), batch)
+    curv = jax.jit(_curvature(sq, viol, area)) if kind == "robust" else None
+    return Objective(kind, value, lambda *a: (value(*a), grad(*a)), batch, curv)
+
+
+def _curvature(sq, viol, area):
+    """theta, points, s2, w, basis (k, dim), then theta, rho and basis in float64 for the prior ->
+    (g, H, violation): the gradient of F along the basis and its Gauss-Newton Hessian
+
+        H = sum_i w_i (rho'(u_i) / (2 u_i) + rho''(u_i)) g_i g_i^T + rho sqrt(pi) sigma d2A,
+
+    u_i = d_i^2, g_i its gradient, rho(u) = 1 - exp(-u / sigma^2): the exact Hessian but for the
+    curvature of the distance itself (d grad^2 d, small where the points are). One forward-mode
+    pass per basis vector, each reduced as it comes: no (n, k) Jacobian is held (on XLA CPU a
+    stacked jacfwd was 4x slower)."""
+    def f(theta, points, s2, w, basis, theta64, rho, basis64):
+        u = sq(theta, points)
+        e = jnp.exp(-u / s2)
+        r = w * e / s2                                            # rho'(u)
+        c = r * (0.5 / jnp.maximum(u, 1e-30) - 1.0 / s2)          # rho'/(2u) + rho''
+        cols = [jax.jvp(lambda t: sq(t, points), (theta,), (b,))[1] for b in basis]
+        g = jnp.stack([jnp.sum(r * a) for a in cols])
+        H = jnp.stack([jnp.stack([jnp.sum(c * a * b) for b in cols]) for a in cols])
+        k = math.sqrt(math.pi) * jnp.sqrt(s2.astype(jnp.float64)) * rho
+
+        def prior(t):
+            return k * area(t)
+        gp = jax.grad(prior)(theta64) @ basis64.T
+        Hp = basis64 @ jax.hessian(prior)(theta64) @ basis64.T
+        return g.astype(jnp.float64) + gp, H.astype(jnp.float64) + Hp, viol(theta64)
+    return f

@@ -30,3 +30,46 @@ def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
     out = base.copy()
     out[free] = lo[free] + res.x * scale
     return out, float(res.fun)
+
+
+def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo: np.ndarray,
+           hi: np.ndarray, integrality: np.ndarray, rho: float = 0.0, size: int = 0, max_iter: int = 30,
+           single: bool = False, tol: float = 1e-6) -> tuple[np.ndarray, float]:
+    """Levenberg-Marquardt on the robust objective's Gauss-Newton Hessian (Objective.curvature),
+    for a start already near the optimum: the last polish on every point near the model, where
+    one L-BFGS step costs one forward pass per parameter too but L-BFGS needs 20-100 of them from
+    a start without curvature, and this 3-6. A step is taken only if the objective (float64) goes
+    down; it stops when a step gains less than `tol` (each point weighs at most 1: a shift of
+    0.01 standard errors gains ~5e-5). Falls back to `polish` where the start violates a
+    `require` or the objective has no curvature (least squares)."""
+    free = ~integrality & (hi > lo)
+    if obj._curv is None or not free.any():
+        return polish(obj, theta, points, s2, lo, hi, integrality, rho=rho, size=size)
+    x = np.array(theta, float)
+    basis = np.eye(len(x))[free]
+    f0 = float(obj.value(x, points, s2, rho, size))
+    lam = 1e-4
+    for _ in range(max_iter):
+        g, H, viol = obj.curvature(x, points, s2, basis, rho, size, single)
+        if viol > 0 or not (np.isfinite(g).all() and np.isfinite(H).all()):
+            return polish(obj, x, points, s2, lo, hi, integrality, rho=rho, size=size)
+        dg = np.maximum(np.abs(np.diag(H)), 1e-300)
+        gained, damped = None, lam
+        for _ in range(12):
+            try:
+                step = np.linalg.solve(H + lam * np.diag(dg), -g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            xn = x.copy()
+            xn[free] = np.clip(x[free] + step, lo[free], hi[free])
+            fn = float(obj.value(xn, points, s2, rho, size))
+            if fn < f0:
+                gained, damped, x, f0 = f0 - fn, lam, xn, fn
+                lam = max(lam / 10, 1e-9)
+                break
+            lam *= 10
+        # converged: no step lowers F, or a nearly undamped (Newton) step gains less than tol
+        if gained is None or (gained < tol and damped <= 1e-2):
+            break
+    return x, f0

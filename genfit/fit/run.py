@@ -8,14 +8,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from genfit.cloud import Cloud, estimate_noise
+from genfit.cloud import Cloud, bbox, estimate_noise
 from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import background_density, box_volume, make_objective, sigma_for_noise, single_ok
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.moves import IntegerMoves
-from genfit.fit.polish import polish
+from genfit.fit.polish import newton, polish
 from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool, dist_fn as _dist  # noqa: F401  (INLIER_SIGMAS, SHELL: used by callers)
 from genfit.fit.search import anneal_search, distinct
 from genfit.fit.support import prune
@@ -26,7 +26,7 @@ MAX_PLANES_OUT = 3   # degenerate candidates (fit.degenerate) replaced by a new 
 POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
 FINAL_PRIOR = 0.1    # the share of the area prior kept in the last polish, over all the points near the model
 HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
-HARMONIC_TRIES = 2   # of those, the best this many (unpolished) are polished
+HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
 DUPLICATE_RULE = ("a candidate is the same object as an earlier instance when more of the points within its inlier "
                   "distance were that instance's inliers than are new; it is not reported, and its new inliers are "
@@ -87,7 +87,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     lo, hi = problem.spec.bounds()
     integ = problem.spec.integrality()
     sigma_f = sigma_for_noise(eps)
-    diag = float(np.linalg.norm(points.max(0) - points.min(0)))
+    diag = float(np.linalg.norm(np.subtract(*bbox(points)[::-1])))
     sigma0 = max(cfg.sigma0 * diag, 4 * sigma_f)
     sched = _schedule(sigma0, sigma_f)
     sub = points if len(points) <= cfg.subsample else points[rng.choice(len(points), cfg.subsample, replace=False)]
@@ -111,12 +111,19 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     if problem.violation is not None and problem.meta.get("n_requires"):
         viol = jax.jit(jax.vmap(problem.violation))
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
+    moves = IntegerMoves(problem, lo, hi, integ)
+
+    def improve(theta, s):  # the strata's and stages' champions: discrete moves (see anneal_search)
+        if not moves.ok:
+            return None
+        x = _improve_integers(obj, moves, theta, sub, s * s, feasible, rho_sub)
+        return x, float(obj.value(x, sub, s * s, rho_sub))
+
     pop, en = anneal_search(obj, sub, lo, hi, integ, de_sched, rng, popsize=cfg.popsize,
                             gens_per_stage=max(cfg.gens_per_stage, -(-cfg.min_generations // len(de_sched))),
                             on_stage=stage, feasible=feasible, rho=rho_sub,
                             strata_gens=cfg.gens_per_stage,
-                            single=cfg.objective == "robust" and single_ok(sub, de_sched[-1]))
-    moves = IntegerMoves(problem, lo, hi, integ)
+                            single=cfg.objective == "robust" and single_ok(sub, de_sched[-1]), improve=improve)
     s2_de = de_sched[-1] ** 2
     t1 = time.perf_counter()
     polish_sched = [s for s in sched if s <= de_sched[-1]]
@@ -141,7 +148,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
 
     def candidate(cand):
-        theta = stages(_improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible, rho_sub, harmonics=True,
+        theta = stages(_improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible, rho_sub, harmonics=2,
                                          lo=lo, hi=hi, integ=integ))
         # once polished, the parts sit where a move can extend them exactly: try the moves again
         moved = _improve_integers(obj, moves, theta, sub, s2_de, feasible, rho_sub)
@@ -163,7 +170,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             # surface area would bias radii by about one standard error at 50k points
             # (benchmarks/uncertainty.py); without any, an extent the data do not bound (a tread's
             # width beyond its last points) drifts in the flat landscape
-            best, _ = polish(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=FINAL_PRIOR * rho_all, size=size)
+            best, _ = newton(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=FINAL_PRIOR * rho_all, size=size)
     if moves.ok:  # repeated parts: a row's ends without data of their own come off (fit.support)
         near = _near(problem, best, points, 6 * sigma_f) if near is None else near
         best, pruned = prune(problem, obj, moves, best, near, sigma_f, INLIER_SIGMAS * sigma_f, lo, hi, integ, size,
@@ -182,10 +189,12 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
 
 
 def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasible, rho: float = 0.0,
-                      max_moves: int = 6, harmonics: bool = False, lo=None, hi=None, integ=None):
-    """Greedy discrete neighbour moves (see fit.moves) while they lower the objective; then, if
-    asked, the halved and doubled counts (moves.harmonics), each polished briefly, against the
-    same polish of the candidate itself."""
+                      max_moves: int = 6, harmonics: int = 0, lo=None, hi=None, integ=None):
+    """Greedy discrete neighbour moves (see fit.moves) while they lower the objective; then, for
+    `harmonics` rounds, the counts cut to a half or a third and doubled or tripled
+    (moves.harmonics), each polished briefly, against the same polish of the candidate itself:
+    two rounds take a row of thin columns at two thirds of the real spacing to a third of it
+    (every other real column), then to the real row."""
     def ok(c):
         return feasible is None or bool(feasible(c[None])[0])
     v = float(obj.value(theta, points, s2, rho))
@@ -209,7 +218,7 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
             if vc < vbest and ok(pc):
                 best, vbest = pc, vc
         if best is not theta:
-            theta = _improve_integers(obj, moves, best, points, s2, feasible, rho, max_moves)
+            theta = _improve_integers(obj, moves, best, points, s2, feasible, rho, max_moves, harmonics - 1, lo, hi, integ)
     return theta
 
 
@@ -232,7 +241,7 @@ def noise_level(points: np.ndarray, cfg: FitConfig, rng) -> tuple[float, str]:
     eps = estimate_noise(points, rng)
     if eps > 0:
         return eps, "estimated (median thickness of 16-point neighbourhoods)"
-    return (1e-3 * float(np.linalg.norm(points.max(0) - points.min(0))),
+    return (1e-3 * float(np.linalg.norm(np.subtract(*bbox(points)[::-1]))),
             "fallback (0.1% of the scan diagonal): the cloud has no measurable thickness")
 
 

@@ -15,7 +15,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
                   popsize: int = 15, gens_per_stage: int = 40,
                   on_stage=None, feasible=None, strata: int = 4, rho: float = 0.0,
                   strata_gens: int | None = None, init: np.ndarray | None = None,
-                  single: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                  single: bool = False, improve=None) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
     The first (coarsest) stage runs once per stratum of the widest integer parameter (see
@@ -23,11 +23,25 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
     population plus the best member of every other one. Paper 1 splits the domain the same way.
     init: a population to start from instead (no strata), e.g. a coarser stage's.
     single: score the generations in float32 (Objective.values).
+    improve: (theta, sigma) -> (theta, energy) or None, e.g. discrete neighbour moves (fit.moves),
+    applied to the best member of every stratum and of every later stage, which it replaces when
+    better. A stratum's best is often a row shifted by one column (an end column off the real
+    row, the other end one short), which scores worse than the comb of thin columns another
+    stratum settled on; one move makes it the real row, and the winner.
     Returns the final population (S, dim), sorted best first, and its energies (S,).
     """
     dim = len(lo)
     n_pop = max(popsize * dim, 20)
     pop, energies = None, None
+
+    def improved(sigma, r):
+        pop, en = r
+        i = int(np.argmin(en))
+        better = improve(pop[i], sigma) if improve else None
+        if better is not None and better[1] < en[i]:
+            pop, en = pop.copy(), en.copy()
+            pop[i], en[i] = better
+        return pop, en
 
     def run(sigma, pop, blo, bhi, gens):
         s2 = float(sigma) ** 2
@@ -42,7 +56,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
                 tol=1e-8, mutation=(0.5, 1.0), recombination=0.7, seed=int(rng.integers(2**31)),
                 polish=False, init=np.clip(pop, blo, bhi), vectorized=True, updating="deferred",
                 integrality=integrality if integrality.any() else None)
-        return np.asarray(res.population), np.asarray(res.population_energies)
+        return improved(sigma, (np.asarray(res.population), np.asarray(res.population_energies)))
 
     for k, sigma in enumerate(sigmas):
         if k == 0 and init is not None:

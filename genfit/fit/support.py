@@ -6,7 +6,7 @@ import numpy as np
 
 from genfit.fit.grid import padded_call
 from genfit.fit.moves import IntegerMoves, weak_end, without_part
-from genfit.fit.polish import polish
+from genfit.fit.polish import newton
 from genfit.problem import FitProblem
 
 SUPPORT_POINTS = 20000  # part support is judged on at most this many of the near points
@@ -45,5 +45,5 @@ def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray
         if cand is None:
             break
         pruned.append(problem.part_labels[weak])
-        theta, _ = polish(obj, cand, near, sigma ** 2, lo, hi, integ, rho=rho, size=size)
+        theta, _ = newton(obj, cand, near, sigma ** 2, lo, hi, integ, rho=rho, size=size)
     return theta, pruned

@@ -1,0 +1,59 @@
+"""The fast paths of large clouds give the answers of the plain ones: the noise estimate from
+blocks of cells (cloud.estimate_noise above LOCAL_NOISE_POINTS) and the Levenberg-Marquardt polish
+(fit.polish.newton) of the last full-density stage."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import scan_of
+
+import genfit.cloud as cloud_mod
+from genfit.cloud import bbox, estimate_noise
+from genfit.compiler.lower import compile_problem
+from genfit.fit.objective import make_objective, sigma_for_noise
+from genfit.fit.polish import newton, polish
+from genfit.load import load_model
+from genfit.problem import ScanInfo
+
+
+def test_bbox_matches_numpy():
+    pts = np.random.default_rng(0).normal(size=(1000, 3)) * [1, 10, 100]
+    lo, hi = bbox(pts)
+    np.testing.assert_array_equal(lo, pts.min(0))
+    np.testing.assert_array_equal(hi, pts.max(0))
+
+
+@pytest.mark.parametrize("noise", [0.002, 0.01])
+def test_block_noise_estimate_matches_full_tree(noise, monkeypatch):
+    """A sphere and a box scanned with Gaussian noise along the normals and 10% outliers: the
+    blocks' neighbourhoods are the full cloud's, so the two estimates agree within 6% (and both
+    find the noise within the estimator's own bias at this density, 30%)."""
+    pts = np.vstack([scan_of("stdlib:sphere", dict(center=[0.0, 0.0, 0.0], radius=[1.0]), 60000, noise, 0.1, 1),
+                     scan_of("stdlib:box", dict(center=[3.0, 0.0, 0.0], size=[1.5, 1.0, 0.8], yaw=[0.3], pitch=[0.0],
+                                                roll=[0.0]), 60000, noise, 0.1, 2)])
+    full = estimate_noise(pts, np.random.default_rng(0))
+    monkeypatch.setattr(cloud_mod, "LOCAL_NOISE_POINTS", 10000)
+    blocks = estimate_noise(pts, np.random.default_rng(0))
+    assert abs(full / noise - 1) < 0.3 and abs(blocks / noise - 1) < 0.3
+    assert abs(blocks / full - 1) < 0.06
+
+
+@pytest.mark.parametrize("model,truth,start", [
+    ("stdlib:column_row", dict(count=[5], first=[-2.0, -1.0], last=[2.0, 1.0], radius=[0.2], base=[0.0], height=[2.0]),
+     [5, -1.99, -1.01, 2.005, 0.99, 0.21]),
+    ("stdlib:sphere", dict(center=[0.1, -0.2, 0.3], radius=[0.45]), [0.11, -0.19, 0.29, 0.44]),
+])
+def test_newton_polish_reaches_the_lbfgs_optimum(model, truth, start):
+    pts = scan_of(model, truth, 40000, 0.005, 0.2, 3)
+    prog = load_model(model)
+    sets = {k: v for k, v in truth.items() if k in ("base", "height")}
+    pb = compile_problem(prog, ScanInfo.of(pts), sets=sets)
+    obj = make_objective(pb)
+    lo, hi = pb.spec.bounds()
+    integ = pb.spec.integrality()
+    s2 = sigma_for_noise(0.005) ** 2
+    start = np.asarray(start, float)
+    x_l, f_l = polish(obj, start, pts, s2, lo, hi, integ, maxiter=500, rho=50.0)
+    x_n, f_n = newton(obj, start, pts, s2, lo, hi, integ, rho=50.0)
+    assert f_n <= f_l + 1e-5
+    np.testing.assert_allclose(x_n, x_l, atol=2e-6)
