@@ -57,3 +57,23 @@ def test_newton_polish_reaches_the_lbfgs_optimum(model, truth, start):
     x_n, f_n = newton(obj, start, pts, s2, lo, hi, integ, rho=50.0)
     assert f_n <= f_l + 1e-5
     np.testing.assert_allclose(x_n, x_l, atol=2e-6)
+
+
+def test_standard_errors_from_forward_passes_equal_the_explicit_jacobian():
+    """fit.uncertainty sums J J^T from one forward pass per parameter; the sandwich on the explicit
+    (n, k) Jacobian of the distances gives the same standard errors."""
+    from genfit.fit.uncertainty import CUT, sandwich_errors, standard_errors
+    from genfit.jaxcfg import jax
+    truth = dict(count=[5], first=[-2.0, -1.0], last=[2.0, 1.0], radius=[0.2], base=[0.0], height=[2.0])
+    pts = scan_of("stdlib:column_row", truth, 30000, 0.005, 0.2, 3)
+    pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[0.0], height=[2.0]))
+    lo, hi = pb.spec.bounds()
+    integ = pb.spec.integrality()
+    theta = np.array([5, -2.0, -1.0, 2.0, 1.0, 0.2])
+    sigma = sigma_for_noise(0.005)
+    se = standard_errors(pb, theta, pts, sigma, integ, lo, hi)
+    d = np.asarray(pb.distance(theta, pts))
+    keep = d < CUT * sigma
+    J = np.asarray(jax.jacfwd(pb.distance)(theta, pts[keep]))[:, ~integ]
+    np.testing.assert_allclose(se[~integ], sandwich_errors(J, d[keep], sigma), rtol=1e-9)
+    assert se[0] == 0 and np.all(se[1:] > 0) and np.all(se[1:] < 1e-3)

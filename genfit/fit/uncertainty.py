@@ -11,12 +11,16 @@ s^2 (J^T J)^-1 with s^2 their dof-corrected mean squared distance.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from genfit.jaxcfg import jax
+from genfit.fit.objective import pad_points
+from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
 CUT = 4.0  # points beyond CUT sigma carry exp(-16) of the weight: left out
+INLIER = 2.5  # the least-squares fallback's inliers: within INLIER sigma
 
 
 def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, sigma: float,
@@ -28,36 +32,61 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     free = ~integrality & (hi > lo)
     d_all = _rows(lambda q: problem.distance(theta, q), points)
     keep = d_all < CUT * sigma
-    near, d = points[keep], d_all[keep]
+    near = points[keep]
     k = int(free.sum())
     if not free.any() or len(near) <= k:
         out[free] = np.inf
         return out
-    jac = jax.jit(jax.jacfwd(problem.distance, argnums=0))
-    J = np.vstack([_rows(lambda q: jac(theta, q), near[i:i + 20000])
-                   for i in range(0, len(near), 20000)])[:, free]
-    out[free] = sandwich_errors(J, d, sigma)
+    p, w = pad_points(near)
+    m = _moments(problem.sqdistance)(jnp.asarray(theta, float), p, w, jnp.asarray(np.eye(dim)[free]),
+                                      float(sigma) ** 2, (INLIER * sigma) ** 2)
+    out[free] = errors_from_moments(*(np.asarray(v, float) for v in m), k)
     return out
+
+
+@functools.lru_cache(maxsize=32)
+def _moments(sq):
+    """The jitted sums of `errors_from_moments` for the squared distance `sq` of one problem: the
+    Jacobian J_i = grad d_i from J2_i = grad d_i^2 = 2 d_i J_i, one forward pass per free
+    parameter, each reduced as it comes (no (n, k) Jacobian is held: 1.5 s -> ~0.1 s for the 2M
+    temple's row)."""
+    def f(theta, points, w, basis, s2, t2):
+        u = sq(theta, points)
+        cols = [jax.jvp(lambda t: sq(t, points), (theta,), (b,))[1] for b in basis]
+        inv = w / (4 * jnp.maximum(u, 1e-30))                  # J J^T = J2 J2^T / (4 d^2)
+        e = jnp.exp(-u / s2)
+        dpsi = 2 / s2 * (1 - 2 * u / s2) * e                   # rho''(d)
+        psi2 = (2 / s2 * e) ** 2 * u                           # rho'(d)^2 = (2 d / s2 e)^2
+        inl = jnp.where(u < t2, 1.0, 0.0) * w
+
+        def gram(c):
+            return jnp.stack([jnp.stack([jnp.sum(c * a * b) for b in cols]) for a in cols])
+        return gram(inv * dpsi), gram(inv * psi2), gram(inv * inl), jnp.sum(inl * u), jnp.sum(inl)
+    return jax.jit(f)
 
 
 def sandwich_errors(J: np.ndarray, d: np.ndarray, sigma: float) -> np.ndarray:
     """stderr of the free parameters from the Jacobian J (n, k) of the distances d (n,) of the
     points within CUT sigma (see the module doc); inf where the data do not determine them."""
-    k = J.shape[1]
     s2 = sigma * sigma
     e = np.exp(-d * d / s2)
     psi = 2 * d / s2 * e                      # rho'(d)
     dpsi = 2 / s2 * (1 - 2 * d * d / s2) * e  # rho''(d)
-    H = (J * dpsi[:, None]).T @ J
-    B = (J * (psi * psi)[:, None]).T @ J
+    inl = d < INLIER * sigma
+    Ji = J[inl]
+    return errors_from_moments((J * dpsi[:, None]).T @ J, (J * (psi * psi)[:, None]).T @ J, Ji.T @ Ji,
+                               float(np.sum(d[inl] ** 2)), float(inl.sum()), J.shape[1])
+
+
+def errors_from_moments(H, B, L, ss: float, n_inl: float, k: int) -> np.ndarray:
+    """The sandwich H^-1 B H^-1's standard errors (H = sum rho'' J J^T, B = sum rho'^2 J J^T);
+    where H is not positive definite, least squares on the inliers, s^2 L^-1 with L = sum over
+    the inliers of J J^T and s^2 = ss / (n_inl - k) (their dof-corrected mean squared distance)."""
     cov = _sandwich(H, B)
     if cov is None:
-        inl = d < 2.5 * sigma
-        Ji = J[inl]
-        s2_ls = float(np.sum(d[inl] ** 2) / max(int(inl.sum()) - k, 1))
-        cov = _pinv_psd(Ji.T @ Ji)
+        cov = _pinv_psd(L)
         if cov is not None:
-            cov = cov * s2_ls
+            cov = cov * (ss / max(n_inl - k, 1))
     if cov is None:
         return np.full(k, np.inf)
     se = np.sqrt(np.maximum(np.diag(cov), 0))
