@@ -312,11 +312,13 @@ def one_column(pts: np.ndarray) -> dict:
     return out
 
 
-def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
+def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3), seeds_at_max=range(10)) -> dict:
+    """seeds_at_max: the row fit's seeds at the largest size (the target: 10/10 at 2M)."""
     rows, grown, scene, column = [], None, None, None
     for n in sizes:
         pts = temple_points(n)
-        rows.append({"points": n, "objective": objective_row(pts), "fit_row": fit_rows(pts, seeds),
+        rows.append({"points": n, "objective": objective_row(pts),
+                     "fit_row": fit_rows(pts, seeds_at_max if n == max(sizes) else seeds),
                      "plane": planes(pts)})
         if n == max(sizes):
             grown = growth(pts)
@@ -340,6 +342,11 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3)) -> dict:
         for f in r["fit_row"]:
             print(f"{r['points']:>9} {f['seed']:>4} {f['count']:>5} {f['centre_mm']:>9.2f} {f['radius_mm']:>9.3f} "
                   f"{f['fit_s']:>6.1f} {f['search_s']:>8.1f} {'yes' if f['ok'] else 'NO'}")
+    for r in rows:
+        fr = r["fit_row"]
+        print(f"{r['points']:>9}: {sum(f['ok'] for f in fr)}/{len(fr)} seeds within 0.5 mm (centres) and 0.2 mm "
+              f"(radius); fit median {np.median([f['fit_s'] for f in fr]):.1f} s, min-max "
+              f"{min(f['fit_s'] for f in fr):.1f}-{max(f['fit_s'] for f in fr):.1f} s (target <= 1.5 s)")
     print(f"\n{'points':>9} {'genfit s':>8} {'angle deg':>10} {'open3d s':>8} {'angle deg':>10} {'o3d/genfit':>10}")
     for r in rows:
         p = r["plane"]
