@@ -33,13 +33,14 @@ def test_distance_matches_tessellated_cad(kind, seed):
     q = make_primitive(kind, _random_kwargs(kind, rng))[0]
     R, t, p = np.asarray(q.R), np.asarray(q.t), np.asarray(q.p)
     shape = part_shape(to_json(kind, R, t, p))
-    verts, tris = shape.tessellate(1e-4, 0.05)
+    # 0.5 mm chords: finer ones made trimesh's closest point take 20-30 s per shape (50k vertices)
+    verts, tris = shape.tessellate(5e-4, 0.1)
     mesh = trimesh.Trimesh(np.array([tuple(v) for v in verts]), np.array(tris), process=False)
     pts = t + rng.normal(scale=1.0, size=(400, 3))
     _, ref, _ = trimesh.proximity.closest_point(mesh, pts)
     got = np.sqrt(np.asarray(KERNELS[kind](q.p, (pts - q.t) @ q.R)))
-    # tessellation chords lie inside curved surfaces by at most the chord tolerance (~1 mm here)
-    assert np.max(np.abs(got - ref)) < 3e-3, (kind, np.max(np.abs(got - ref)))
+    # tessellation chords lie inside curved surfaces by at most the chord tolerance (0.5 mm; seen: 0.41)
+    assert np.max(np.abs(got - ref)) < 1.5e-3, (kind, np.max(np.abs(got - ref)))
 
 
 def test_plane_distance_is_exact():
