@@ -9,6 +9,7 @@ model's own rule. Moves are kept while they lower the objective.
 """
 from __future__ import annotations
 
+import functools
 import re
 
 import numpy as np
@@ -36,6 +37,13 @@ def _pairs(labels: list[str], new_index, family: str | None = None) -> tuple[np.
     return np.asarray(a, int), np.asarray(b, int)
 
 
+@functools.lru_cache(maxsize=32)
+def _frames_jacobian(frames):
+    """The jitted Jacobian of a problem's part origins, one per problem: a new one for each fit
+    (each instance of a scene) cost its compilation again, ~1.6 s for a stairway."""
+    return jax.jit(jax.jacfwd(lambda th: frames(th)[0]))
+
+
 class IntegerMoves:
     def __init__(self, problem, lo: np.ndarray, hi: np.ndarray, integrality: np.ndarray):
         self.frames = problem.part_frames
@@ -46,7 +54,7 @@ class IntegerMoves:
         self.ok = self.frames is not None and len(self.ints) > 0 and len(self.cont) > 0 and \
             any(_INDEX.match(lab) for lab in self.labels)
         if self.ok:
-            self._jac = jax.jit(jax.jacfwd(lambda th: self.frames(th)[0]))
+            self._jac = _frames_jacobian(self.frames)
         self.families = sorted({m.group(1) for m in map(_INDEX.match, self.labels) if m})
 
     def neighbours(self, theta: np.ndarray) -> list[np.ndarray]:

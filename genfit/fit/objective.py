@@ -70,7 +70,7 @@ class Objective:
     _value: Callable
     _vg: Callable
     _batch: Callable
-    _curv: Callable | None = None
+    _curv: tuple | None = None   # (points' part, prior's part), see _curvature
 
     def value(self, theta, points, s2, rho=0.0, size: int = 0):
         """size: pad to at least padded_size(size), so that changing subsets of one pool share a
@@ -102,16 +102,43 @@ class Objective:
         p, w = pad_points(points, size)
         return self._vg(theta, p, s2, w, rho)
 
-    def curvature(self, theta, points, s2, basis, rho=0.0, size: int = 0, single: bool = False):
+    def curvature(self, theta, points, s2, basis, rho=0.0, single: bool = False):
         """(gradient (k,), Gauss-Newton Hessian (k, k), violation) of the robust objective along the
         k rows of `basis` (unit vectors of the free parameters), for fit.polish.newton. The
         points' part in float32 when `single` (see `single_ok`; about 3x faster on XLA CPU, and
-        its rounding moves the optimum by ~1e-6 sigma); the area prior's part in float64."""
-        p, w = pad_points(points, size)
+        its rounding moves the optimum by ~1e-6 sigma), summed over blocks of a few fixed sizes
+        (`blocks`: one compilation per model, not one per near-set size); the area prior's part
+        in float64."""
         dt = np.float32 if single else np.float64
-        g, H, v = self._curv(np.asarray(theta, dt), p.astype(dt), dt(s2), w.astype(dt),
-                             np.asarray(basis, dt), np.asarray(theta, float), float(rho), np.asarray(basis, float))
-        return np.asarray(g, float), np.asarray(H, float), float(v)
+        pts_part, prior_part = self._curv
+        k = len(basis)
+        g, H = np.zeros(k), np.zeros((k, k))
+        for blk, w in blocks(points):
+            gb, Hb = pts_part(np.asarray(theta, dt), blk.astype(dt), dt(s2), w.astype(dt), np.asarray(basis, dt))
+            g += np.asarray(gb, float)
+            H += np.asarray(Hb, float)
+        gp, Hp, v = prior_part(np.asarray(theta, float), float(rho), float(s2), np.asarray(basis, float))
+        return g + np.asarray(gp), H + np.asarray(Hp), float(v)
+
+
+BLOCKS = (2048, 8192, 32768)  # the sizes `blocks` cuts point sets into
+
+
+def blocks(points: np.ndarray):
+    """(points, weights) blocks of one of the BLOCKS sizes (the smallest that holds them all, else
+    the largest), padded by repeating the first point with weight 0, so that sums over changing
+    point sets run on at most three compiled programs per kernel."""
+    n = len(points)
+    size = next((b for b in BLOCKS if b >= n), BLOCKS[-1])
+    for i in range(0, max(n, 1), size):
+        blk = np.asarray(points[i:i + size], float)
+        m = len(blk)
+        w = np.zeros(size)
+        w[:m] = 1.0
+        if m < size:
+            fill = blk[:1] if m else np.zeros((1, 3))
+            blk = np.concatenate([blk, np.repeat(fill, size - m, axis=0)])
+        yield blk, w
 
 
 def single_ok(points: np.ndarray, sigma: float) -> bool:
@@ -169,21 +196,25 @@ def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
     batch = jax.jit(lambda thetas, *a: chunked_map(lambda t: f(t, *a), thetas))
     # not jax.value_and_grad: on XLA CPU its fused program returned NaN gradients for some point
     # counts (a stairway, 27,555 padded points) where jit(grad) is finite; one more forward pass
-    curv = jax.jit(_curvature(sq, viol, area)) if kind == "robust" else None
+    curv = _curvature(sq, viol, area) if kind == "robust" else None
     return Objective(kind, value, lambda *a: (value(*a), grad(*a)), batch, curv)
 
 
 def _curvature(sq, viol, area):
-    """theta, points, s2, w, basis (k, dim), then theta, rho and basis in float64 for the prior ->
-    (g, H, violation): the gradient of F along the basis and its Gauss-Newton Hessian
+    """(points' part, prior's part) of Objective.curvature, jitted.
 
-        H = sum_i w_i (rho'(u_i) / (2 u_i) + rho''(u_i)) g_i g_i^T + rho sqrt(pi) sigma d2A,
+    points' part: theta, points, s2, w, basis (k, dim) -> (g, H): the gradient of the sum along
+    the basis and its Gauss-Newton Hessian
+
+        H = sum_i w_i (rho'(u_i) / (2 u_i) + rho''(u_i)) g_i g_i^T,
 
     u_i = d_i^2, g_i its gradient, rho(u) = 1 - exp(-u / sigma^2): the exact Hessian but for the
     curvature of the distance itself (d grad^2 d, small where the points are). One forward-mode
     pass per basis vector, each reduced as it comes: no (n, k) Jacobian is held (on XLA CPU a
-    stacked jacfwd was 4x slower)."""
-    def f(theta, points, s2, w, basis, theta64, rho, basis64):
+    stacked jacfwd was 4x slower).
+    prior's part: theta, rho, s2, basis -> gradient and Hessian of rho sqrt(pi) sigma A(theta),
+    and the `require` violation."""
+    def pts_part(theta, points, s2, w, basis):
         u = sq(theta, points)
         e = jnp.exp(-u / s2)
         r = w * e / s2                                            # rho'(u)
@@ -191,11 +222,10 @@ def _curvature(sq, viol, area):
         cols = [jax.jvp(lambda t: sq(t, points), (theta,), (b,))[1] for b in basis]
         g = jnp.stack([jnp.sum(r * a) for a in cols])
         H = jnp.stack([jnp.stack([jnp.sum(c * a * b) for b in cols]) for a in cols])
-        k = math.sqrt(math.pi) * jnp.sqrt(s2.astype(jnp.float64)) * rho
+        return g, H
 
+    def prior_part(theta, rho, s2, basis):
         def prior(t):
-            return k * area(t)
-        gp = jax.grad(prior)(theta64) @ basis64.T
-        Hp = basis64 @ jax.hessian(prior)(theta64) @ basis64.T
-        return g.astype(jnp.float64) + gp, H.astype(jnp.float64) + Hp, viol(theta64)
-    return f
+            return math.sqrt(math.pi) * jnp.sqrt(s2) * rho * area(t)
+        return jax.grad(prior)(theta) @ basis.T, basis @ jax.hessian(prior)(theta) @ basis.T, viol(theta)
+    return jax.jit(pts_part), jax.jit(prior_part)

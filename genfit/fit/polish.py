@@ -50,7 +50,7 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
     f0 = float(obj.value(x, points, s2, rho, size))
     lam = 1e-4
     for _ in range(max_iter):
-        g, H, viol = obj.curvature(x, points, s2, basis, rho, size, single)
+        g, H, viol = obj.curvature(x, points, s2, basis, rho, single)
         if viol > 0 or not (np.isfinite(g).all() and np.isfinite(H).all()):
             return polish(obj, x, points, s2, lo, hi, integrality, rho=rho, size=size)
         dg = np.maximum(np.abs(np.diag(H)), 1e-300)

@@ -15,7 +15,7 @@ import functools
 
 import numpy as np
 
-from genfit.fit.objective import pad_points
+from genfit.fit.objective import blocks
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
@@ -37,10 +37,13 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     if not free.any() or len(near) <= k:
         out[free] = np.inf
         return out
-    p, w = pad_points(near)
-    m = _moments(problem.sqdistance)(jnp.asarray(theta, float), p, w, jnp.asarray(np.eye(dim)[free]),
-                                      float(sigma) ** 2, (INLIER * sigma) ** 2)
-    out[free] = errors_from_moments(*(np.asarray(v, float) for v in m), k)
+    f = _moments(problem.sqdistance)
+    th, basis = jnp.asarray(theta, float), jnp.asarray(np.eye(dim)[free])
+    sums = None
+    for blk, w in blocks(near):  # a few fixed sizes: one compilation per model (objective.blocks)
+        m = [np.asarray(v, float) for v in f(th, blk, w, basis, float(sigma) ** 2, (INLIER * sigma) ** 2)]
+        sums = m if sums is None else [a + b for a, b in zip(sums, m)]
+    out[free] = errors_from_moments(*sums, k)
     return out
 
 
