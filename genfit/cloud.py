@@ -242,13 +242,33 @@ def cell_keys(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, h: float) -> t
     return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2], dims
 
 
+def first_cell_size(lo: np.ndarray, hi: np.ndarray, n: int, per_cell: int) -> float:
+    """The cell side that would put per_cell of n points in each cell if they filled the box
+    evenly (each side at least 1e-3 of the longest); callers refine it by the occupancy it gives."""
+    ext = hi - lo
+    return max(float(np.cbrt(np.prod(np.maximum(ext, 1e-3 * ext.max() + 1e-12)) * per_cell / max(n, 1))), 1e-9)
+
+
+BITMAP_CELLS = 1 << 27  # boxes of up to this many cells are tested with a bitmap, larger ones by sorting
+
+
+def in_cells(keys: np.ndarray, chosen: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """Whether each key is among `chosen`: a bitmap of every cell of the box when it is small
+    enough (one pass; a 40 m temple at 0.25 m cells is 1M cells), else np.isin (a sort)."""
+    total = int(np.prod(dims.astype(float)))
+    if total > BITMAP_CELLS:
+        return np.isin(keys, chosen)
+    seen = np.zeros(total, bool)
+    seen[chosen] = True
+    return seen[keys]
+
+
 def occupied_cells(keys: np.ndarray, dims: np.ndarray) -> int:
-    """How many distinct cells the keys name: a bitmap of every cell of the box when it is small
-    enough (one pass; a 40 m temple at 0.25 m cells is 1M cells), else a sort."""
+    """How many distinct cells the keys name (a bitmap pass when the box is small enough)."""
     if not len(keys):
         return 0
     total = int(np.prod(dims.astype(float)))
-    if total <= 1 << 27:
+    if total <= BITMAP_CELLS:
         seen = np.zeros(total, bool)
         seen[keys] = True
         return int(np.count_nonzero(seen))
@@ -263,8 +283,7 @@ def _blocks(points: np.ndarray, rng: np.random.Generator, m: int, seeds: int = 1
     within one side of it."""
     n = len(points)
     lo, hi = bbox(points)
-    ext = hi - lo
-    h = max(float(np.cbrt(np.prod(np.maximum(ext, 1e-3 * ext.max() + 1e-12)) * per_cell / n)), 1e-9)
+    h = first_cell_size(lo, hi, n, per_cell)
     keys, dims = cell_keys(points, lo, hi, h)
     h *= float(np.sqrt(per_cell * occupied_cells(keys, dims) / n))
     keys, dims = cell_keys(points, lo, hi, h)
@@ -273,18 +292,9 @@ def _blocks(points: np.ndarray, rng: np.random.Generator, m: int, seeds: int = 1
     off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
     nb = (ijk[:, None, :] + off[None]).reshape(-1, 3)
     nb = nb[((nb >= 0) & (nb < dims)).all(1)]
-    wanted = np.zeros(int(np.prod(dims.astype(float))), bool) if np.prod(dims.astype(float)) <= 1 << 27 else None
-    nb_keys = (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2]
-    if wanted is None:
-        in_block, is_centre = np.isin(keys, nb_keys), np.isin(keys, centre)
-    else:
-        wanted[nb_keys] = True
-        in_block = wanted[keys]
-        wanted[:] = False
-        wanted[centre] = True
-        is_centre = wanted[keys]
+    in_block = in_cells(keys, (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2], dims)
     pool = points[in_block]
-    cand = np.flatnonzero(is_centre[in_block])
+    cand = np.flatnonzero(in_cells(keys[in_block], centre, dims))
     return pool, pool[rng.choice(cand, size=min(m, len(cand)), replace=False)]
 
 

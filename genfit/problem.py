@@ -10,6 +10,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from genfit.cloud import bbox
+
 
 @dataclass(frozen=True)
 class ScanInfo:
@@ -28,7 +30,6 @@ class ScanInfo:
 
     @staticmethod
     def of(points: np.ndarray) -> "ScanInfo":
-        from genfit.cloud import bbox
         lo, hi = bbox(points)
         return ScanInfo(tuple(float(v) for v in lo), tuple(float(v) for v in hi))
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from genfit.cloud import bbox, cell_keys, occupied_cells
+from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
 from genfit.fit.objective import pad_points
 
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
@@ -43,10 +43,8 @@ class CellGrid:
         self.points = np.asarray(points, float)
         n = len(self.points)
         self.lo, self.points_hi = bbox(self.points) if n else (np.zeros(3), np.ones(3))
-        ext = self.points_hi - self.lo
-        if not given:
-            h = max(float(np.cbrt(np.prod(np.maximum(ext, 1e-3 * ext.max() + 1e-12)) * POINTS_PER_CELL / max(n, 1))),
-                    1e-9)  # a first guess from the box; then refined by the occupancy it gives
+        if not given:  # a first guess from the box; then refined by the occupancy it gives
+            h = first_cell_size(self.lo, self.points_hi, n, POINTS_PER_CELL)
         for attempt in range(3):  # the occupancy of a size is counted without sorting; one sort at the end
             keys, dims = self._keys(h)
             per = n / max(occupied_cells(keys, dims), 1)

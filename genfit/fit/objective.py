@@ -49,9 +49,15 @@ def padded_size(n: int) -> int:
 def pad_points(points, size: int = 0):
     """(points padded to padded_size (at least that of size) by repeating the first, weights:
     1 for the real points, 0 for the padding)."""
+    n = len(points)
+    return _pad_to(points, max(padded_size(n), padded_size(size) if size else 0))
+
+
+def _pad_to(points, m: int):
+    """(points padded to m rows by repeating the first, weights: 1 for the real rows, 0 for the
+    padding)."""
     points = np.asarray(points, float)
     n = len(points)
-    m = max(padded_size(n), padded_size(size) if size else 0)
     w = np.zeros(m)
     w[:n] = 1.0
     if m > n:
@@ -102,22 +108,20 @@ class Objective:
         p, w = pad_points(points, size)
         return self._vg(theta, p, s2, w, rho)
 
-    def curvature(self, theta, points, s2, basis, rho=0.0, single: bool = False):
+    def curvature(self, theta, points, s2, basis, rho=0.0):
         """(gradient (k,), Gauss-Newton Hessian (k, k), violation) of the robust objective along the
-        k rows of `basis` (unit vectors of the free parameters), for fit.polish.newton. The
-        points' part in float32 when `single` (see `single_ok`; about 3x faster on XLA CPU, and
-        its rounding moves the optimum by ~1e-6 sigma), summed over blocks of a few fixed sizes
-        (`blocks`: one compilation per model, not one per near-set size); the area prior's part
-        in float64."""
-        dt = np.float32 if single else np.float64
+        k rows of `basis` (unit vectors of the free parameters), for fit.polish.newton; the
+        points' part summed over blocks of a few fixed sizes (`blocks`: one compilation per
+        model, not one per near-set size)."""
         pts_part, prior_part = self._curv
         k = len(basis)
         g, H = np.zeros(k), np.zeros((k, k))
+        theta, basis = np.asarray(theta, float), np.asarray(basis, float)
         for blk, w in blocks(points):
-            gb, Hb = pts_part(np.asarray(theta, dt), blk.astype(dt), dt(s2), w.astype(dt), np.asarray(basis, dt))
+            gb, Hb = pts_part(theta, blk, float(s2), w, basis)
             g += np.asarray(gb, float)
             H += np.asarray(Hb, float)
-        gp, Hp, v = prior_part(np.asarray(theta, float), float(rho), float(s2), np.asarray(basis, float))
+        gp, Hp, v = prior_part(theta, float(rho), float(s2), basis)
         return g + np.asarray(gp), H + np.asarray(Hp), float(v)
 
 
@@ -131,14 +135,7 @@ def blocks(points: np.ndarray):
     n = len(points)
     size = next((b for b in BLOCKS if b >= n), BLOCKS[-1])
     for i in range(0, max(n, 1), size):
-        blk = np.asarray(points[i:i + size], float)
-        m = len(blk)
-        w = np.zeros(size)
-        w[:m] = 1.0
-        if m < size:
-            fill = blk[:1] if m else np.zeros((1, 3))
-            blk = np.concatenate([blk, np.repeat(fill, size - m, axis=0)])
-        yield blk, w
+        yield _pad_to(points[i:i + size], size)
 
 
 def single_ok(points: np.ndarray, sigma: float) -> bool:

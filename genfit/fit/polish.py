@@ -34,7 +34,7 @@ def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
 
 def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo: np.ndarray,
            hi: np.ndarray, integrality: np.ndarray, rho: float = 0.0, size: int = 0, max_iter: int = 30,
-           single: bool = False, tol: float = 1e-6) -> tuple[np.ndarray, float]:
+           tol: float = 1e-6) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt on the robust objective's Gauss-Newton Hessian (Objective.curvature),
     for a start already near the optimum: the last polish on every point near the model, where
     one L-BFGS step costs one forward pass per parameter too but L-BFGS needs 20-100 of them from
@@ -50,7 +50,7 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
     f0 = float(obj.value(x, points, s2, rho, size))
     lam = 1e-4
     for _ in range(max_iter):
-        g, H, viol = obj.curvature(x, points, s2, basis, rho, single)
+        g, H, viol = obj.curvature(x, points, s2, basis, rho)
         if viol > 0 or not (np.isfinite(g).all() and np.isfinite(H).all()):
             return polish(obj, x, points, s2, lo, hi, integrality, rho=rho, size=size)
         dg = np.maximum(np.abs(np.diag(H)), 1e-300)

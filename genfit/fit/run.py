@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from genfit.cloud import Cloud, bbox, estimate_noise
+from genfit.cloud import Cloud, estimate_noise
 from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import background_density, box_volume, make_objective, sigma_for_noise, single_ok
@@ -19,7 +19,7 @@ from genfit.fit.polish import newton, polish
 from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool, dist_fn as _dist  # noqa: F401  (INLIER_SIGMAS, SHELL: used by callers)
 from genfit.fit.search import anneal_search, distinct
 from genfit.fit.support import prune
-from genfit.problem import FitProblem
+from genfit.problem import FitProblem, ScanInfo
 from genfit.result import FitResult
 
 MAX_PLANES_OUT = 3   # degenerate candidates (fit.degenerate) replaced by a new search, per instance
@@ -87,7 +87,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     lo, hi = problem.spec.bounds()
     integ = problem.spec.integrality()
     sigma_f = sigma_for_noise(eps)
-    diag = float(np.linalg.norm(np.subtract(*bbox(points)[::-1])))
+    diag = ScanInfo.of(points).diag
     sigma0 = max(cfg.sigma0 * diag, 4 * sigma_f)
     sched = _schedule(sigma0, sigma_f)
     sub = points if len(points) <= cfg.subsample else points[rng.choice(len(points), cfg.subsample, replace=False)]
@@ -241,7 +241,7 @@ def noise_level(points: np.ndarray, cfg: FitConfig, rng) -> tuple[float, str]:
     eps = estimate_noise(points, rng)
     if eps > 0:
         return eps, "estimated (median thickness of 16-point neighbourhoods)"
-    return (1e-3 * float(np.linalg.norm(np.subtract(*bbox(points)[::-1]))),
+    return (1e-3 * ScanInfo.of(points).diag,
             "fallback (0.1% of the scan diagonal): the cloud has no measurable thickness")
 
 
