@@ -69,12 +69,12 @@ def test_an_unsupported_end_column_is_pruned_and_a_supported_one_kept():
     sigma = sigma_for_noise(0.003)
     extra = np.array([5, 0.0, 0.0, 8.0, 0.0, 0.3])  # a fifth column at x = 8, where there is no data
     near = pts[np.asarray(pb.distance(extra, pts)) < 6 * sigma]
-    out, pruned = prune(pb, obj, mv, extra, near, sigma, INLIER_SIGMAS * sigma, lo, hi, integ, 0)
+    out, pruned = prune(pb, obj, mv, extra, near, sigma, INLIER_SIGMAS * sigma, lo, hi, integ)
     assert pruned == ["column[4]"]
     assert int(round(out[0])) == 4
     np.testing.assert_allclose(out[1:5], [0.0, 0.0, 6.0, 0.0], atol=2e-3)
     truth = np.array([4, 0.0, 0.0, 6.0, 0.0, 0.3])
-    kept, none = prune(pb, obj, mv, truth, near, sigma, INLIER_SIGMAS * sigma, lo, hi, integ, 0)
+    kept, none = prune(pb, obj, mv, truth, near, sigma, INLIER_SIGMAS * sigma, lo, hi, integ)
     assert none == [] and np.array_equal(kept, truth)
 
 

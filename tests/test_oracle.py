@@ -63,3 +63,35 @@ def test_row_lookup_matches_exact_minimum():
         fast = np.asarray(pb.sqdistance(np.array(th, float), pts))
         exact = np.asarray(pb.part_sqdistance(np.array(th, float), pts)).min(0)
         np.testing.assert_allclose(fast, exact, rtol=1e-9, atol=1e-12)
+
+
+TILTED_ROW = """model TiltedRow {
+    param count : int in 2 .. 12
+    param lean  : real in 0 .. 1
+    param radius : length in 0.1 .. 2
+    for i in 0 .. count {
+        part c[i] = cylinder(base: vec3(2 * i, 0, 0), axis: vec3(lean, 0, 1), radius: radius, height: 3)
+    }
+    for i in 0 .. count {
+        part s[i] = sphere(center: vec3(2 * i, 5, 0), radius: radius)
+    }
+}
+"""
+
+
+@pytest.mark.parametrize("lean, radius", [(0.0, 0.9), (0.0, 1.5), (0.5, 0.6), (0.0, 0.3)])
+def test_row_lookup_of_overlapping_and_leaning_rows(tmp_path, lean, radius):
+    """Rows of cylinders and spheres 2 m apart, apart, overlapping (radius 1.5 m) or leaning
+    along the row: the lookup of the nearest three instances equals the minimum over every part
+    while an instance's extent along the row stays below one spacing (compiler.lower._array_sq)."""
+    from genfit.compiler.lower import compile_problem
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    f = tmp_path / "tilted.gm"
+    f.write_text(TILTED_ROW)
+    pb = compile_problem(load_model(str(f)), ScanInfo((-3, -3, -3), (25, 8, 6)))
+    pts = np.random.default_rng(1).uniform([-3, -3, -3], [25, 8, 6], (20000, 3))
+    th = np.array([9, lean, radius])
+    fast = np.asarray(pb.sqdistance(th, pts))
+    exact = np.asarray(pb.part_sqdistance(th, pts)).min(0)
+    np.testing.assert_allclose(fast, exact, rtol=1e-9, atol=1e-12)

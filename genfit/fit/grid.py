@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
-from genfit.fit.objective import pad_points
+from genfit.fit.objective import over_blocks
 
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
 MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would cost more than they save
@@ -97,16 +97,8 @@ class CellGrid:
         """The alive points within `cut` of the model whose unsigned distance function is
         `distance(points (m, 3)) -> (m,)`; it is called on the cells' centres, then on the points
         of the cells kept."""
-        pos = self.candidates(padded_call(distance, self.centres), cut)
+        pos = self.candidates(over_blocks(distance, self.centres), cut)
         pts = self.sorted[pos]
-        d = padded_call(distance, pts)
+        d = over_blocks(distance, pts)
         ok = d < cut
         return Near(pts[ok], d[ok], self.order[pos[ok]], self.n_alive - int(ok.sum()))
-
-
-def padded_call(f, pts: np.ndarray) -> np.ndarray:
-    """f over pts padded to objective.padded_size (repeating the first row), so the changing
-    sets of successive calls share a few compiled programs; the padding's rows are dropped."""
-    if len(pts) == 0:
-        return np.zeros(0)
-    return np.asarray(f(pad_points(pts)[0]))[:len(pts)]

@@ -16,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from genfit.fit.freeform import TEMPLATE_SAMPLES, data_surface, make_model_to_data, time_one
-from genfit.fit.objective import robust_sum
+from genfit.fit.objective import batch_violation, robust_sum
 from genfit.fit.polish import polish
 from genfit.fit.search import _feasible_init, anneal_search, distinct
 from genfit.jaxcfg import jax, jnp
@@ -127,7 +127,7 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
     points_only = make_model_to_data(problem, n_template, diag, False)
     feasible = None
     if problem.violation is not None and problem.meta.get("n_requires"):
-        viol = jax.jit(jax.vmap(problem.violation))
+        viol = batch_violation(problem.violation)
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     stages = []
     t0 = time.perf_counter()

@@ -9,13 +9,12 @@ model's own rule. Moves are kept while they lower the objective.
 """
 from __future__ import annotations
 
-import functools
 import re
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from genfit.jaxcfg import jax, jnp
+from genfit.jaxcfg import jnp
 
 _INDEX = re.compile(r"^(.*)\[(\d+)\]$")
 
@@ -37,11 +36,19 @@ def _pairs(labels: list[str], new_index, family: str | None = None) -> tuple[np.
     return np.asarray(a, int), np.asarray(b, int)
 
 
-@functools.lru_cache(maxsize=32)
-def _frames_jacobian(frames):
-    """The jitted Jacobian of a problem's part origins, one per problem: a new one for each fit
-    (each instance of a scene) cost its compilation again, ~1.6 s for a stairway."""
-    return jax.jit(jax.jacfwd(lambda th: frames(th)[0]))
+def _frames_jacobian(frames, theta: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(n_parts, 3, len(cols)) derivatives of the part origins in the parameters `cols`, by
+    central differences of the jitted `frames`: exact for a row's origins (linear in its
+    parameters), to ~1e-12 for a rotated one; a jitted jacfwd cost its trace in every fresh
+    process (0.7 s for a column row, more for a stairway)."""
+    out = []
+    for j in cols:
+        h = 1e-6 * max(1.0, abs(float(theta[j])))
+        up, dn = theta.copy(), theta.copy()
+        up[j] += h
+        dn[j] -= h
+        out.append((np.asarray(frames(up)[0], float) - np.asarray(frames(dn)[0], float)) / (2 * h))
+    return np.stack(out, axis=-1)
 
 
 class IntegerMoves:
@@ -53,8 +60,6 @@ class IntegerMoves:
         self.ints = np.flatnonzero(integrality & (hi > lo))
         self.ok = self.frames is not None and len(self.ints) > 0 and len(self.cont) > 0 and \
             any(_INDEX.match(lab) for lab in self.labels)
-        if self.ok:
-            self._jac = _frames_jacobian(self.frames)
         self.families = sorted({m.group(1) for m in map(_INDEX.match, self.labels) if m})
 
     def neighbours(self, theta: np.ndarray) -> list[np.ndarray]:
@@ -113,7 +118,7 @@ class IntegerMoves:
         def jac(u):
             th = cand.copy()
             th[cont] = u
-            return np.asarray(self._jac(jnp.asarray(th)))[b][:, :, cont].reshape(-1, len(cont))
+            return _frames_jacobian(self.frames, th, cont)[b].reshape(-1, len(cont))
 
         u0 = np.clip(cand[cont], lo, hi)
         try:

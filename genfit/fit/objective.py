@@ -1,6 +1,7 @@
 """Paper 1's objective F = sum_i 1 - exp(-d_i^2 / sigma^2), and least squares for comparison."""
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -19,7 +20,7 @@ BATCH = 16  # candidates scored side by side in one vectorised step (chunked_map
 
 
 def chunked_map(f, thetas):
-    """f over the rows of thetas (a multiple of BATCH): a loop inside XLA over chunks of BATCH
+    """f over the rows of thetas (a multiple of BATCH): a loop inside XLA over chunks of `chunk`
     candidates, each chunk vmapped. On XLA CPU a plain lax.map runs one candidate's kernel at a
     time and a whole vmap holds every candidate's temporaries; chunks of 16 were the fastest of
     the three for every standard model (one DE generation on 10k points, float32: a plane 12.7 ->
@@ -46,11 +47,10 @@ def padded_size(n: int) -> int:
     return int(math.ceil(2 ** (math.ceil(4 * math.log2(n)) / 4)))
 
 
-def pad_points(points, size: int = 0):
-    """(points padded to padded_size (at least that of size) by repeating the first, weights:
-    1 for the real points, 0 for the padding)."""
-    n = len(points)
-    return _pad_to(points, max(padded_size(n), padded_size(size) if size else 0))
+def pad_points(points):
+    """(points padded to padded_size by repeating the first, weights: 1 for the real points, 0
+    for the padding)."""
+    return _pad_to(points, padded_size(len(points)))
 
 
 def _pad_to(points, m: int):
@@ -70,19 +70,28 @@ def _pad_to(points, m: int):
 class Objective:
     """value(theta, points, s2, rho), values(thetas (S, dim), points, s2, rho) -> (S,),
     value_and_grad(theta, points, s2, rho); rho: background density of the area prior (see
-    make_objective). Points are padded to `padded_size` with zero weight."""
+    make_objective).
+
+    The sums over points run over blocks of a few fixed sizes (`blocks`), the terms of theta
+    alone (prior, `require` penalty) counted with the first: every point set, whatever its size,
+    runs on one of a few compiled programs per kernel. In a fresh process each new shape costs its trace and
+    lowering (0.1-0.7 s for a column row, even when XLA's disk cache holds the program): the
+    near-sets of a scene's polish had needed ~40 of them."""
 
     kind: str
-    _value: Callable
-    _vg: Callable
+    _block: Callable       # theta, points, s2, w, rho, n, first -> one block's share of F
+    _block_grad: Callable  # its gradient in theta
     _batch: Callable
     _curv: tuple | None = None   # (points' part, prior's part), see _curvature
 
-    def value(self, theta, points, s2, rho=0.0, size: int = 0):
-        """size: pad to at least padded_size(size), so that changing subsets of one pool share a
-        compiled program (each new shape costs a trace, ~0.2 s)."""
-        p, w = pad_points(points, size)
-        return self._value(theta, p, s2, w, rho)
+    def _shares(self, f, theta, points, s2, rho):
+        """f over the blocks of points; the terms of theta alone are counted with the first."""
+        theta, n = np.asarray(theta, float), float(len(points))
+        return [f(theta, blk, float(s2), w, float(rho), n, float(i == 0))
+                for i, (blk, w) in enumerate(blocks(points))]
+
+    def value(self, theta, points, s2, rho=0.0):
+        return float(sum(float(v) for v in self._shares(self._block, theta, points, s2, rho)))
 
     def values(self, thetas, points, s2, rho=0.0, single: bool = False):
         """Objective of each row of thetas in one call (see chunked_map), no dispatch per
@@ -104,15 +113,14 @@ class Objective:
                               float)[:len(thetas)]
         return np.asarray(self._batch(batch, p, s2, w, rho))[:len(thetas)]
 
-    def value_and_grad(self, theta, points, s2, rho=0.0, size: int = 0):
-        p, w = pad_points(points, size)
-        return self._vg(theta, p, s2, w, rho)
+    def value_and_grad(self, theta, points, s2, rho=0.0):
+        g = sum(np.asarray(v, float) for v in self._shares(self._block_grad, theta, points, s2, rho))
+        return self.value(theta, points, s2, rho), g
 
     def curvature(self, theta, points, s2, basis, rho=0.0):
         """(gradient (k,), Gauss-Newton Hessian (k, k), violation) of the robust objective along the
         k rows of `basis` (unit vectors of the free parameters), for fit.polish.newton; the
-        points' part summed over blocks of a few fixed sizes (`blocks`: one compilation per
-        model, not one per near-set size)."""
+        points' part summed over `blocks`."""
         pts_part, prior_part = self._curv
         k = len(basis)
         g, H = np.zeros(k), np.zeros((k, k))
@@ -125,7 +133,13 @@ class Objective:
         return g + np.asarray(gp), H + np.asarray(Hp), float(v)
 
 
-BLOCKS = (2048, 8192, 32768)  # the sizes `blocks` cuts point sets into
+@functools.lru_cache(maxsize=32)
+def batch_violation(violation):
+    """thetas (S, dim) -> (S,) `require` violations, jitted once per problem."""
+    return jax.jit(jax.vmap(violation))
+
+
+BLOCKS = (2048, 4096, 8192, 16384, 32768)  # the sizes `blocks` cuts point sets into
 
 
 def blocks(points: np.ndarray):
@@ -136,6 +150,17 @@ def blocks(points: np.ndarray):
     size = next((b for b in BLOCKS if b >= n), BLOCKS[-1])
     for i in range(0, max(n, 1), size):
         yield _pad_to(points[i:i + size], size)
+
+
+def over_blocks(f, points: np.ndarray) -> np.ndarray:
+    """f (points (m, 3) -> (m, ...)) over the rows of points, in `blocks`, the padding's rows
+    dropped: one compiled program per block size, whatever len(points)."""
+    n = len(points)
+    if n == 0:
+        return np.zeros(0)
+    size = next((b for b in BLOCKS if b >= n), BLOCKS[-1])
+    out = [np.asarray(f(blk))[:min(size, n - i)] for i, (blk, _) in zip(range(0, n, size), blocks(points))]
+    return out[0] if len(out) == 1 else np.concatenate(out)
 
 
 def single_ok(points: np.ndarray, sigma: float) -> bool:
@@ -169,32 +194,40 @@ def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
     longer grow into empty space to collect stray points (paper 1: "a taller column always
     collects more points"), while a real surface, far denser than the scan's mean, is unaffected.
     """
-    sq = problem.sqdistance
-    viol = problem.violation or (lambda theta: 0.0)
-    area = problem.area or (lambda theta: 0.0)
+    return _objective(problem.sqdistance, problem.violation, problem.area, problem.spec.dim, kind)
+
+
+@functools.lru_cache(maxsize=32)
+def _objective(sq, violation, area_fn, dim: int, kind: str) -> Objective:
+    """make_objective's jitted functions, built once per problem's closures: a fresh jax.jit per
+    fit re-traced and re-lowered every kernel for each instance and seed (~0.5-1 s a fit at 2M
+    points, even with XLA's disk cache hit)."""
+    viol = violation or (lambda theta: 0.0)
+    area = area_fn or (lambda theta: 0.0)
 
     if kind == "robust":
-        def f(theta, points, s2, w, rho):
+        def block(theta, points, s2, w, rho, n, first):
             # a violated `require` is worse than explaining no point at all
             v = viol(theta)
-            n = jnp.sum(w)
             prior = rho * math.sqrt(math.pi) * jnp.sqrt(s2) * area(theta)
-            return robust_sum(sq(theta, points), s2, w) + prior + jnp.where(v > 0, n * (1 + v), 0.0)
+            return robust_sum(sq(theta, points), s2, w) + first * (prior + jnp.where(v > 0, n * (1 + v), 0.0))
     elif kind == "lsq":
-        def f(theta, points, s2, w, rho):
+        def block(theta, points, s2, w, rho, n, first):
             v = viol(theta)
             return jnp.sum(w * sq(theta, points)) * (1 + jnp.where(v > 0, 1e3 * (1 + v), 0.0))
     else:
         raise ValueError(kind)
+
+    def f(theta, points, s2, w, rho):
+        return block(theta, points, s2, w, rho, jnp.sum(w), 1.0)
     # forward mode for the few parameters of a model: on XLA CPU it is ~2x faster than reverse
-    # mode here (185k points: 31 ms against 60 ms), reverse mode's many n-sized temporaries cost
-    value = jax.jit(f)
-    grad = jax.jit(jax.jacfwd(f) if problem.spec.dim <= FORWARD_MODE_MAX_DIM else jax.grad(f))
-    batch = jax.jit(lambda thetas, *a: chunked_map(lambda t: f(t, *a), thetas))
-    # not jax.value_and_grad: on XLA CPU its fused program returned NaN gradients for some point
+    # mode here (185k points: 31 ms against 60 ms), reverse mode's many n-sized temporaries cost.
+    # Not jax.value_and_grad: on XLA CPU its fused program returned NaN gradients for some point
     # counts (a stairway, 27,555 padded points) where jit(grad) is finite; one more forward pass
+    d = jax.jacfwd if dim <= FORWARD_MODE_MAX_DIM else jax.grad
+    batch = jax.jit(lambda thetas, *a: chunked_map(lambda t: f(t, *a), thetas))
     curv = _curvature(sq, viol, area) if kind == "robust" else None
-    return Objective(kind, value, lambda *a: (value(*a), grad(*a)), batch, curv)
+    return Objective(kind, jax.jit(block), jax.jit(d(block)), batch, curv)
 
 
 def _curvature(sq, viol, area):

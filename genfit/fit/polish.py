@@ -8,19 +8,19 @@ from genfit.fit.objective import Objective
 
 
 def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo: np.ndarray,
-           hi: np.ndarray, integrality: np.ndarray, maxiter: int = 100, rho: float = 0.0,
-           size: int = 0) -> tuple[np.ndarray, float]:
+           hi: np.ndarray, integrality: np.ndarray, maxiter: int = 100,
+           rho: float = 0.0) -> tuple[np.ndarray, float]:
     """Minimise the objective over the continuous components of theta, from theta."""
     free = ~integrality & (hi > lo)
     if not free.any():
-        return theta, float(obj.value(theta, points, s2, rho, size))
+        return theta, float(obj.value(theta, points, s2, rho))
     base = np.array(theta, float)
     scale = np.where(hi > lo, hi - lo, 1.0)[free]
 
     def fg(u):
         x = base.copy()
         x[free] = lo[free] + u * scale
-        v, g = obj.value_and_grad(x, points, s2, rho, size)
+        v, g = obj.value_and_grad(x, points, s2, rho)
         g = np.asarray(g)[free] * scale
         return float(v), np.where(np.isfinite(g), g, 0.0)
 
@@ -33,7 +33,7 @@ def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
 
 
 def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo: np.ndarray,
-           hi: np.ndarray, integrality: np.ndarray, rho: float = 0.0, size: int = 0, max_iter: int = 30,
+           hi: np.ndarray, integrality: np.ndarray, rho: float = 0.0, max_iter: int = 30,
            tol: float = 1e-6) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt on the robust objective's Gauss-Newton Hessian (Objective.curvature),
     for a start already near the optimum: the last polish on every point near the model, where
@@ -44,15 +44,15 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
     `require` or the objective has no curvature (least squares)."""
     free = ~integrality & (hi > lo)
     if obj._curv is None or not free.any():
-        return polish(obj, theta, points, s2, lo, hi, integrality, rho=rho, size=size)
+        return polish(obj, theta, points, s2, lo, hi, integrality, rho=rho)
     x = np.array(theta, float)
     basis = np.eye(len(x))[free]
-    f0 = float(obj.value(x, points, s2, rho, size))
+    f0 = float(obj.value(x, points, s2, rho))
     lam = 1e-4
     for _ in range(max_iter):
         g, H, viol = obj.curvature(x, points, s2, basis, rho)
         if viol > 0 or not (np.isfinite(g).all() and np.isfinite(H).all()):
-            return polish(obj, x, points, s2, lo, hi, integrality, rho=rho, size=size)
+            return polish(obj, x, points, s2, lo, hi, integrality, rho=rho)
         dg = np.maximum(np.abs(np.diag(H)), 1e-300)
         gained, damped = None, lam
         for _ in range(12):
@@ -63,7 +63,7 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
                 continue
             xn = x.copy()
             xn[free] = np.clip(x[free] + step, lo[free], hi[free])
-            fn = float(obj.value(xn, points, s2, rho, size))
+            fn = float(obj.value(xn, points, s2, rho))
             if fn < f0:
                 gained, damped, x, f0 = f0 - fn, lam, xn, fn
                 lam = max(lam / 10, 1e-9)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from genfit.fit.grid import CellGrid
+from genfit.fit.objective import over_blocks
 from genfit.fit.uncertainty import standard_errors
 from genfit.problem import FitProblem
 from genfit.result import Instance
@@ -23,7 +24,7 @@ def instance_of(problem: FitProblem, theta, points, eps: float, sigma: float, id
     """d, se: the points' distances and the standard errors, when the caller has them."""
     spec = problem.spec
     lo, hi = spec.bounds()
-    d = np.asarray(problem.distance(theta, points)) if d is None else d
+    d = over_blocks(dist_fn(problem, theta), points) if d is None else d
     inl = d < INLIER_SIGMAS * sigma
     se = standard_errors(problem, theta, points, sigma, spec.integrality(), lo, hi) if se is None else se
     names = spec.free
@@ -76,7 +77,7 @@ class Pool:
         roof, do not (1.3-1.8x)."""
         reach = SHELL * t if background else t
         if self.grid is None:
-            d = np.asarray(problem.distance(theta, self.points))
+            d = over_blocks(dist_fn(problem, theta), self.points)
             mask, n_shell = d < t, int(np.count_nonzero((d >= t) & (d < reach)))
         else:
             nr = self.grid.near(dist_fn(problem, theta), reach)
@@ -103,7 +104,7 @@ class Pool:
         taken = np.flatnonzero(self.owner >= 0)
         if not len(taken):
             return -1, 0
-        d = np.asarray(problem.distance(theta, self.all[taken]))
+        d = over_blocks(dist_fn(problem, theta), self.all[taken])
         counts = np.bincount(self.owner[taken[d < t]], minlength=self.owner.max() + 1)
         k = int(np.argmax(counts))
         return k, int(counts[k])

@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from genfit.cloud import Cloud, estimate_noise
-from genfit.jaxcfg import jax
 from genfit.diagnostics import FitFailure, InputError
-from genfit.fit.objective import background_density, box_volume, make_objective, sigma_for_noise, single_ok
+from genfit.fit.objective import (background_density, batch_violation, box_volume, make_objective,
+                                  over_blocks, sigma_for_noise, single_ok)
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.moves import IntegerMoves
@@ -75,7 +75,7 @@ def _schedule(sigma0: float, sigma_f: float, factor: float = 0.5) -> list[float]
 
 
 def _near(problem: FitProblem, theta, points, cut: float) -> np.ndarray:
-    d2 = np.asarray(problem.sqdistance(theta, points))
+    d2 = over_blocks(lambda q: problem.sqdistance(theta, q), points)
     return points[d2 < cut * cut]
 
 
@@ -109,7 +109,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     de_sched = [s for s in sched if s >= 2 * sigma_f] or [sched[0]]
     feasible = None
     if problem.violation is not None and problem.meta.get("n_requires"):
-        viol = jax.jit(jax.vmap(problem.violation))
+        viol = batch_violation(problem.violation)
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     moves = IntegerMoves(problem, lo, hi, integ)
 
@@ -141,10 +141,10 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             theta, _ = polish(obj, theta, near, s * s, lo, hi, integ, rho=rho_p)
         return theta
 
-    def score(theta, pts, rho, size=0):
+    def score(theta, pts, rho):
         """Objective over all of `pts` at the noise level: far points count 1 each (robust)."""
         near = _near(problem, theta, pts, 6 * sigma_f)
-        v = float(obj.value(theta, near, sigma_f ** 2, rho, size))
+        v = float(obj.value(theta, near, sigma_f ** 2, rho))
         return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
 
     def candidate(cand):
@@ -161,27 +161,26 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         for theta, v in ex.map(candidate, distinct(pop, en, lo, hi, cfg.candidates)):
             if v < best_v:
                 best, best_v = theta, v
-    size, near = len(psub), None
+    near = None
     if len(psub) < len(points):
         near = grid.near(_dist(problem, best), 6 * sigma_f).points if grid else _near(problem, best, points, 6 * sigma_f)
-        size = max(size, int(1.2 * len(near)))  # the score below reuses the same compiled size
         if len(near):
             # paper 1's sum and a tenth of the area prior: the whole prior's constant pull on the
             # surface area would bias radii by about one standard error at 50k points
             # (benchmarks/uncertainty.py); without any, an extent the data do not bound (a tread's
             # width beyond its last points) drifts in the flat landscape
-            best, _ = newton(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=FINAL_PRIOR * rho_all, size=size)
+            best, _ = newton(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=FINAL_PRIOR * rho_all)
     if moves.ok:  # repeated parts: a row's ends without data of their own come off (fit.support)
         near = _near(problem, best, points, 6 * sigma_f) if near is None else near
-        best, pruned = prune(problem, obj, moves, best, near, sigma_f, INLIER_SIGMAS * sigma_f, lo, hi, integ, size,
+        best, pruned = prune(problem, obj, moves, best, near, sigma_f, INLIER_SIGMAS * sigma_f, lo, hi, integ,
                              rho=FINAL_PRIOR * rho_all)
         if pruned:
             history.append({"stage": "pruned", "parts": pruned})
     if grid is not None:  # the points beyond 6 sigma count 1 each (to within exp(-36))
         nr = grid.near(_dist(problem, best), 6 * sigma_f)
-        best_v = float(obj.value(best, nr.points, sigma_f ** 2, rho_all, size)) + nr.n_far
+        best_v = float(obj.value(best, nr.points, sigma_f ** 2, rho_all)) + nr.n_far
     else:
-        best_v = score(best, points, rho_all, size)
+        best_v = score(best, points, rho_all)
     t2 = time.perf_counter()
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from genfit.fit.grid import padded_call
+from genfit.fit.objective import over_blocks
 from genfit.fit.moves import IntegerMoves, weak_end, without_part
 from genfit.fit.polish import newton
 from genfit.problem import FitProblem
@@ -18,14 +18,14 @@ def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np
     are what the rule compares)."""
     if len(points) > SUPPORT_POINTS:
         points = points[np.random.default_rng(0).choice(len(points), SUPPORT_POINTS, replace=False)]
-    d2 = padded_call(lambda q: problem.part_sqdistance(theta, q).T, points)  # (n, n_parts)
+    d2 = over_blocks(lambda q: problem.part_sqdistance(theta, q).T, points)  # (n, n_parts)
     k = np.argmin(d2, axis=1)
     ok = d2[np.arange(len(k)), k] < t * t
     return np.bincount(k[ok], minlength=d2.shape[1])
 
 
 def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray, sigma: float, t: float,
-          lo, hi, integ, size: int, max_parts: int = 3, rho: float = 0.0) -> tuple[np.ndarray, list[str]]:
+          lo, hi, integ, max_parts: int = 3, rho: float = 0.0) -> tuple[np.ndarray, list[str]]:
     """Repeated parts at a row's end with hardly any data of their own (under moves.WEAK of their
     siblings' median inliers within t, the inlier distance) are taken off and the rest polished
     again at sigma (with the area prior's density rho). The objective can prefer them: an open
@@ -45,5 +45,5 @@ def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray
         if cand is None:
             break
         pruned.append(problem.part_labels[weak])
-        theta, _ = newton(obj, cand, near, sigma ** 2, lo, hi, integ, rho=rho, size=size)
+        theta, _ = newton(obj, cand, near, sigma ** 2, lo, hi, integ, rho=rho)
     return theta, pruned

@@ -15,7 +15,7 @@ import functools
 
 import numpy as np
 
-from genfit.fit.objective import blocks
+from genfit.fit.objective import blocks, over_blocks
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
@@ -30,7 +30,7 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     dim = len(theta)
     out = np.zeros(dim)
     free = ~integrality & (hi > lo)
-    d_all = _rows(lambda q: problem.distance(theta, q), points)
+    d_all = over_blocks(lambda q: problem.distance(theta, q), points)
     keep = d_all < CUT * sigma
     near = points[keep]
     k = int(free.sum())
@@ -95,15 +95,6 @@ def errors_from_moments(H, B, L, ss: float, n_inl: float, k: int) -> np.ndarray:
     se = np.sqrt(np.maximum(np.diag(cov), 0))
     se[~np.isfinite(np.diag(cov))] = np.inf
     return se
-
-
-def _rows(f, pts: np.ndarray, step: int = 256) -> np.ndarray:
-    """f over the rows of pts, padded to a multiple of `step` (repeating the first), so clouds and
-    regions of similar size share one compiled program; the padding's rows are dropped."""
-    n = len(pts)
-    m = step * -(-n // step)
-    padded = np.concatenate([pts, np.repeat(pts[:1], m - n, axis=0)]) if m > n else pts
-    return np.asarray(f(padded))[:n]
 
 
 def _sandwich(H, B):
