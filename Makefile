@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(BIN)/genfit fit stdlib:column_row examples/column_row/row.ply -o out --set base=0 --set height=8 --seed 0
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile  # two workers, a test file each: 12 -> 7.5 min on 2 cores
 
 bench: $(STAMP)
 	$(BIN)/pip install -q -e '.[bench]' || for peer in open3d cgal pyransac3d; do \

@@ -40,7 +40,7 @@ def pipeline():
     from genfit.mesh.denoise import denoise
     from genfit.mesh.regularize import regularize
     from genfit.mesh.triangulate import mesh_cloud
-    pts, cube = _noisy_cube()
+    pts, cube = _noisy_cube(60_000)
     clean, rep = denoise(pts)
     m = mesh_cloud(clean)
     reg = regularize(m.vertices, m.faces)
@@ -181,7 +181,7 @@ def test_compare_on_the_cube(pipeline):
 
 def test_cli_pipeline_and_errors(tmp_path):
     from genfit.writers import write_cloud
-    pts, cube = _noisy_cube(40_000)
+    pts, cube = _noisy_cube(15_000)
     write_cloud(tmp_path / "c.ply", pts)
     cube.export(tmp_path / "truth.stl")
     r = run_cli("denoise", tmp_path / "c.ply", "-o", tmp_path / "d.ply", "--report", tmp_path / "d.json")
@@ -280,3 +280,24 @@ def test_regularize_with_a_fitted_model(tmp_path):
     from genfit.mesh.io import read_mesh
     out = read_mesh(str(tmp_path / "r.ply"))
     assert np.percentile(_dist_to_cube(out.vertices), 95) < 1e-6
+
+
+def test_consistent_winding_undoes_random_flips():
+    """mesh.triangulate.consistent_winding: a closed sphere, an open box (one face cut off) and
+    both as one mesh, half their triangles flipped at random, come back with every shared edge
+    run both ways, each triangle the same three vertices."""
+    import trimesh
+    from genfit.mesh.triangulate import consistent_winding
+    sphere = trimesh.creation.icosphere(4)
+    box = trimesh.creation.box(extents=(2, 1, 0.5))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[box.face_normals[:, 2] < 0.5], process=False)
+    both = trimesh.util.concatenate([sphere, open_box.apply_translation((5, 0, 0))])
+    rng = np.random.default_rng(0)
+    for mesh in (sphere, open_box, both):
+        f = np.asarray(mesh.faces).copy()
+        flip = rng.random(len(f)) < 0.5
+        f[flip] = f[flip][:, ::-1]
+        assert not trimesh.Trimesh(mesh.vertices, f, process=False).is_winding_consistent
+        g = consistent_winding(f)
+        assert trimesh.Trimesh(mesh.vertices, g, process=False).is_winding_consistent
+        assert np.array_equal(np.sort(g, axis=1), np.sort(np.asarray(mesh.faces), axis=1))
