@@ -78,8 +78,8 @@ def main(sizes=(100_000, 1_000_000), repeat=5) -> dict:
         import jax.numpy as jnp
         P = jnp.asarray(pts)
         w = jnp.ones(len(pts))
-        g = median_time(lambda: float(obj._value(theta, P, s2, w, 0.0)), repeat)
-        vals = {"genfit": float(obj._value(theta, P, s2, w, 0.0)),
+        g = median_time(lambda: float(obj.kernel_value(theta, P, s2, w)), repeat)
+        vals = {"genfit": float(obj.kernel_value(theta, P, s2, w)),
                 "numpy-min": numpy_min(pts, centres, 0.4, 8.0, s2),
                 "numpy-near": numpy_near(pts, first, last, 11, 0.4, 8.0, s2)}
         a = median_time(lambda: numpy_min(pts, centres, 0.4, 8.0, s2), repeat)

@@ -80,12 +80,12 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
     theta = np.array([11, *a, *b, 0.4])
     s2 = SIGMA ** 2
     P, w = jnp.asarray(pts), jnp.ones(len(pts))
-    full = median_time(lambda: float(obj._value(theta, P, s2, w, 0.0)), repeat)
+    full = median_time(lambda: float(obj.kernel_value(theta, P, s2, w)), repeat)
     near = pts[np.asarray(pb.sqdistance(theta, pts)) < (5 * SIGMA) ** 2]
     Pn, wn = jnp.asarray(near), jnp.ones(len(near))
-    culled = median_time(lambda: float(obj._value(theta, Pn, s2, wn, 0.0)) + (len(pts) - len(near)), repeat)
+    culled = median_time(lambda: float(obj.kernel_value(theta, Pn, s2, wn)) + (len(pts) - len(near)), repeat)
     ref = median_time(lambda: _numpy_row(pts, a, b, s2), repeat)
-    v_full = float(obj._value(theta, P, s2, w, 0.0))
+    v_full = float(obj.kernel_value(theta, P, s2, w))
     t0 = time.perf_counter()
     grid = CellGrid(pts)
     build = time.perf_counter() - t0
@@ -116,7 +116,7 @@ def growth(pts: np.ndarray, repeat: int = 5) -> dict:
         P, w = jnp.asarray(cloud), jnp.ones(len(cloud))
         grid = CellGrid(cloud)
         out[name] = {"points": len(cloud),
-                     "full_ms": 1e3 * median_time(lambda: float(obj._value(theta, P, s2, w, 0.0)), repeat),
+                     "full_ms": 1e3 * median_time(lambda: float(obj.kernel_value(theta, P, s2, w)), repeat),
                      "grid_ms": 1e3 * median_time(lambda: _culled(grid, pb, obj, theta, s2), repeat)}
     out["full_growth"] = out["four_rows"]["full_ms"] / out["one_row"]["full_ms"]
     out["grid_growth"] = out["four_rows"]["grid_ms"] / out["one_row"]["grid_ms"]

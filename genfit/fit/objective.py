@@ -93,6 +93,11 @@ class Objective:
     def value(self, theta, points, s2, rho=0.0):
         return float(sum(float(v) for v in self._shares(self._block, theta, points, s2, rho)))
 
+    def kernel_value(self, theta, points, s2, w, rho=0.0):
+        """F over (device) points with weights w in one call, no blocks: the kernel alone, as
+        the benchmarks time one evaluation."""
+        return self._block(theta, points, s2, w, rho, jnp.sum(w), 1.0)
+
     def values(self, thetas, points, s2, rho=0.0, single: bool = False):
         """Objective of each row of thetas in one call (see chunked_map), no dispatch per
         candidate.
