@@ -40,8 +40,8 @@ def sigma_for_noise(eps: float) -> float:
 
 
 def padded_size(n: int) -> int:
-    """Sizes jitted functions are compiled for: a ladder of 2^(k/4) (at most 19% padding), so the
-    changing near-sets of the polish reuse a handful of compilations instead of one each (~1 s)."""
+    """The size a batch of candidates' points (`values`: the global search's subsample, fixed per
+    fit) is padded to: a ladder of 2^(k/4), at most 19% padding. Other point sets go in `blocks`."""
     if n <= 1024:
         return 1024
     return int(math.ceil(2 ** (math.ceil(4 * math.log2(n)) / 4)))
@@ -150,7 +150,7 @@ BLOCKS = (2048, 4096, 8192, 16384, 32768)  # the sizes `blocks` cuts point sets 
 def blocks(points: np.ndarray):
     """(points, weights) blocks of one of the BLOCKS sizes (the smallest that holds them all, else
     the largest), padded by repeating the first point with weight 0, so that sums over changing
-    point sets run on at most three compiled programs per kernel."""
+    point sets run on at most len(BLOCKS) compiled programs per kernel."""
     n = len(points)
     size = next((b for b in BLOCKS if b >= n), BLOCKS[-1])
     for i in range(0, max(n, 1), size):
