@@ -54,7 +54,7 @@ class Pool:
         self.all = points
         self.alive = np.ones(len(points), bool)
         self.owner = np.full(len(points), -1)  # the instance that explained each point (-2: a plane taken out)
-        self.points = points
+        self._points = points
         self.grid = CellGrid(points) if cull else None
 
     def _remove(self, index: np.ndarray, owner: int = -2) -> None:
@@ -62,7 +62,15 @@ class Pool:
         self.owner[index] = owner
         if self.grid is not None:
             self.grid.remove(index)
-        self.points = self.all[self.alive]
+        self._points = None  # gathered again when next asked for (after the last instance, never)
+
+    @property
+    def points(self) -> np.ndarray:
+        """The points not yet explained (a copy of those alive, made when first asked for after a
+        removal: 0.1-0.2 s at 2M points)."""
+        if self._points is None:
+            self._points = self.all[self.alive]
+        return self._points
 
     def take_out(self, mask: np.ndarray) -> None:
         """Remove the points `mask` (bool over self.points)."""
