@@ -20,7 +20,7 @@ BATCH = 16  # candidates scored side by side in one vectorised step (chunked_map
 
 
 def chunked_map(f, thetas):
-    """f over the rows of thetas (a multiple of BATCH): a loop inside XLA over chunks of `chunk`
+    """f over the rows of thetas (a multiple of BATCH): a loop inside XLA over chunks of BATCH
     candidates, each chunk vmapped. On XLA CPU a plain lax.map runs one candidate's kernel at a
     time and a whole vmap holds every candidate's temporaries; chunks of 16 were the fastest of
     the three for every standard model (one DE generation on 10k points, float32: a plane 12.7 ->
@@ -74,9 +74,9 @@ class Objective:
 
     The sums over points run over blocks of a few fixed sizes (`blocks`), the terms of theta
     alone (prior, `require` penalty) counted with the first: every point set, whatever its size,
-    runs on one of a few compiled programs per kernel. In a fresh process each new shape costs its trace and
-    lowering (0.1-0.7 s for a column row, even when XLA's disk cache holds the program): the
-    near-sets of a scene's polish had needed ~40 of them."""
+    runs on one of a few compiled programs per kernel. In a fresh process each new shape costs
+    its trace and lowering (0.1-0.7 s for a column row, even when XLA's disk cache holds the
+    program): the near-sets of a scene's polish had needed ~40 of them."""
 
     kind: str
     _block: Callable       # theta, points, s2, w, rho, n, first -> one block's share of F
@@ -127,13 +127,8 @@ class Objective:
         k rows of `basis` (unit vectors of the free parameters), for fit.polish.newton; the
         points' part summed over `blocks`."""
         pts_part, prior_part = self._curv
-        k = len(basis)
-        g, H = np.zeros(k), np.zeros((k, k))
         theta, basis = np.asarray(theta, float), np.asarray(basis, float)
-        for blk, w in blocks(points):
-            gb, Hb = pts_part(theta, blk, float(s2), w, basis)
-            g += np.asarray(gb, float)
-            H += np.asarray(Hb, float)
+        g, H = block_sums(lambda blk, w: pts_part(theta, blk, float(s2), w, basis), points)
         gp, Hp, v = prior_part(theta, float(rho), float(s2), basis)
         return g + np.asarray(gp), H + np.asarray(Hp), float(v)
 
@@ -160,12 +155,19 @@ def blocks(points: np.ndarray):
 def over_blocks(f, points: np.ndarray) -> np.ndarray:
     """f (points (m, 3) -> (m, ...)) over the rows of points, in `blocks`, the padding's rows
     dropped: one compiled program per block size, whatever len(points)."""
-    n = len(points)
-    if n == 0:
+    if len(points) == 0:
         return np.zeros(0)
-    size = next((b for b in BLOCKS if b >= n), BLOCKS[-1])
-    out = [np.asarray(f(blk))[:min(size, n - i)] for i, (blk, _) in zip(range(0, n, size), blocks(points))]
+    out = [np.asarray(f(blk))[:int(w.sum())] for blk, w in blocks(points)]  # real rows come first
     return out[0] if len(out) == 1 else np.concatenate(out)
+
+
+def block_sums(f, points: np.ndarray) -> list[np.ndarray]:
+    """The sums over `blocks` of f(block, weights) -> a tuple of arrays (weights 0 on padding)."""
+    sums = None
+    for blk, w in blocks(points):
+        parts = [np.asarray(v, float) for v in f(blk, w)]
+        sums = parts if sums is None else [a + b for a, b in zip(sums, parts)]
+    return sums
 
 
 def single_ok(points: np.ndarray, sigma: float) -> bool:

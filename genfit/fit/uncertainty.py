@@ -15,7 +15,7 @@ import functools
 
 import numpy as np
 
-from genfit.fit.objective import blocks, over_blocks
+from genfit.fit.objective import block_sums, over_blocks
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
@@ -39,10 +39,8 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
         return out
     f = _moments(problem.sqdistance)
     th, basis = jnp.asarray(theta, float), jnp.asarray(np.eye(dim)[free])
-    sums = None
-    for blk, w in blocks(near):  # a few fixed sizes: one compilation per model (objective.blocks)
-        m = [np.asarray(v, float) for v in f(th, blk, w, basis, float(sigma) ** 2, (INLIER * sigma) ** 2)]
-        sums = m if sums is None else [a + b for a, b in zip(sums, m)]
+    # a few fixed block sizes: one compilation per model (objective.blocks)
+    sums = block_sums(lambda blk, w: f(th, blk, w, basis, float(sigma) ** 2, (INLIER * sigma) ** 2), near)
     out[free] = errors_from_moments(*sums, k)
     return out
 

@@ -121,11 +121,11 @@ def _manifold_edges(points, tris, votes, rounds: int = 3):
 
 def consistent_winding(faces: np.ndarray) -> np.ndarray:
     """faces (m, 3) reordered so that two triangles sharing an edge run it in opposite directions,
-    within each connected patch (the first triangle of a patch, in scipy's breadth-first order,
-    keeps its own). The flips follow a breadth-first tree over shared edges: a triangle flips
-    when its parent, flipped or not, runs their common edge the same way; the parities along the
-    tree are summed by pointer jumping. trimesh 5.2's repair.fix_winding walks the faces in
-    Python: 12 s for 70k triangles, against ~0.1 s here."""
+    within each connected patch (a patch's first triangle keeps its own). The flips follow one
+    breadth-first tree over shared edges, every patch's first triangle hung from a virtual root:
+    a triangle flips when its parent, flipped or not, runs their common edge the same way; the
+    parities along the tree are summed by pointer jumping. trimesh 5.2's repair.fix_winding walks
+    the faces in Python: 10-12 s for 70k triangles, against 0.3 s here."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import breadth_first_order, connected_components
 
@@ -135,8 +135,7 @@ def consistent_winding(faces: np.ndarray) -> np.ndarray:
     directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     owner = np.tile(np.arange(m), 3)
     forward = directed[:, 0] < directed[:, 1]
-    key = np.sort(directed, axis=1)
-    _, inv = np.unique(key, axis=0, return_inverse=True)
+    _, inv = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True)
     inv = inv.reshape(-1)
     order = np.argsort(inv, kind="stable")
     same = inv[order[1:]] == inv[order[:-1]]          # consecutive uses of one edge
@@ -144,26 +143,27 @@ def consistent_winding(faces: np.ndarray) -> np.ndarray:
     flag = (forward[order[:-1]] == forward[order[1:]])[same]  # run the same way: inconsistent
     keep = a != b
     a, b, flag = a[keep], b[keep], flag[keep]
-    graph = coo_matrix((flag.astype(np.int8) + 1, (a, b)), shape=(m, m)).tocsr()
+    weight = flag.astype(np.int8) + 1                 # 2: inconsistent (csgraph drops zero weights)
+    _, comp = connected_components(coo_matrix((weight, (a, b)), shape=(m, m)), directed=False)
+    _, starts = np.unique(comp, return_index=True)
+    root = m                                          # the virtual root, joined to every patch
+    graph = coo_matrix((np.r_[weight, np.ones(len(starts), np.int8)],
+                        (np.r_[a, np.full(len(starts), root)], np.r_[b, starts])), shape=(m + 1, m + 1)).tocsr()
     graph = graph.maximum(graph.T)
-    _, comp = connected_components(graph, directed=False)
-    parent = np.arange(m)
-    for c in np.unique(comp):
-        start = int(np.flatnonzero(comp == c)[0])
-        nodes, pred = breadth_first_order(graph, start, directed=False, return_predecessors=True)
-        parent[nodes[1:]] = pred[nodes[1:]]
-    odd = np.zeros(m, bool)
-    child = np.flatnonzero(parent != np.arange(m))
-    odd[child] = np.asarray(graph[child, parent[child]]).ravel() == 2
-    up = parent.copy()
+    nodes, pred = breadth_first_order(graph, root, directed=False, return_predecessors=True)
+    up = np.arange(m + 1)
+    up[nodes[1:]] = pred[nodes[1:]]
+    odd = np.zeros(m + 1, bool)
+    odd[:m] = np.asarray(graph[np.arange(m), up[:m]]).ravel() == 2
     while True:  # pointer jumping: odd[f] is the parity of the inconsistent edges from f to up[f]
         nxt = up[up]
-        if np.array_equal(nxt, up):  # every up[f] a patch's first triangle
+        if np.array_equal(nxt, up):  # every up[f] the root
             break
         odd = odd ^ odd[up]
         up = nxt
     out = faces.copy()
-    out[odd] = out[odd][:, ::-1]
+    flip = odd[:m]
+    out[flip] = out[flip][:, ::-1]
     return out
 
 
