@@ -38,16 +38,16 @@ CASES = {
 }
 
 
-def _components(name: str, params: dict, stderr: dict) -> dict:
+def _components(name: str, case: dict, params: dict, stderr: dict) -> dict:
     """Continuous components as {label: (value, stderr)}, in the truth's orientation."""
     out = {}
     p, s = dict(params), dict(stderr)
     if name == "column_row":  # the row may come out reversed: first <-> last
-        t = CASES[name]["truth"]
+        t = case["truth"]
         if np.linalg.norm(np.subtract(p["first"], t["last"])) < np.linalg.norm(np.subtract(p["first"], t["first"])):
             p["first"], p["last"], s["first"], s["last"] = p["last"], p["first"], s["last"], s["first"]
     for k, v in p.items():
-        if k in ("count", "steps") or isinstance(v, bool) or k in CASES[name]["sets"]:
+        if k in ("count", "steps") or isinstance(v, bool) or k in case["sets"]:
             continue
         if isinstance(v, list):
             for i, (x, e) in enumerate(zip(v, s[k])):
@@ -57,18 +57,23 @@ def _components(name: str, params: dict, stderr: dict) -> dict:
     return out
 
 
-def run_case(name: str, reps: int, n: int) -> dict:
-    case = CASES[name]
+def run_case(name: str, reps: int, n: int, case: dict | None = None) -> dict:
+    """R repetitions of the standard model `name` (case: truth, sets, noise, outliers; CASES[name]
+    by default), n points each."""
+    case = case or CASES[name]
     prog = load_model(f"stdlib:{name}")
     sampler = compile_problem(prog, ScanInfo((-1, -1, -1), (1, 1, 1)), sets=case["truth"])
-    truth = _components(name, {k: (v[0] if len(v) == 1 else v) for k, v in case["truth"].items()},
+    truth = _components(name, case, {k: (v[0] if len(v) == 1 else v) for k, v in case["truth"].items()},
                         {k: (0.0 if len(v) == 1 else [0.0] * len(v)) for k, v in case["truth"].items()})
     hits = {k: 0 for k in truth}
     used, times, wrong, wrong_counts, failed = 0, [], 0, [], []
     z = {k: [] for k in truth}
+    pb = None
     for r in range(reps):
         pts = synthetic_scan(sampler.parts(np.zeros(0)), n, case["noise"], case["outliers"], np.random.default_rng(1000 + r))
-        pb = compile_problem(prog, ScanInfo.of(pts), sets=case["sets"])
+        # one problem for every repetition (bounds from the first scan's box; the others' differ by
+        # their outliers' extremes): its kernels are traced once, not once per fit
+        pb = pb or compile_problem(prog, ScanInfo.of(pts), sets=case["sets"])
         t = time.perf_counter()
         try:
             res = fit(pb, Cloud(pts, name, "", len(pts), 0), FitConfig(seed=r))
@@ -82,7 +87,7 @@ def run_case(name: str, reps: int, n: int) -> dict:
             wrong += 1  # a wrong count is a search failure, not a stderr question
             wrong_counts.append(inst.params.get("count", inst.params.get("steps")))
             continue
-        got = _components(name, inst.params, inst.stderr)
+        got = _components(name, case, inst.params, inst.stderr)
         used += 1
         for k, (x0, _) in truth.items():
             x, e = got[k]

@@ -1,5 +1,7 @@
 """Several instances: `--instances auto` keeps extracting while an instance explains clearly more
 points than chance would (fit.run.chance_inliers), and stops with exit code 3 on pure clutter."""
+import re
+
 import numpy as np
 
 from conftest import fit_points, run_cli, scan_of
@@ -34,7 +36,11 @@ def test_auto_on_pure_clutter_finds_nothing(tmp_path):
     r = run_cli("fit", "stdlib:sphere", f, "--instances", "auto", "-o", tmp_path / "out", "--no-step")
     assert r.returncode == 3, r.stderr
     assert "clutter.ply" in r.stderr and "no instance of Sphere found" in r.stderr
-    assert "that points spread evenly over the scan's box would put within the same distance" in r.stderr
+    # the candidate fails the chance rule or, once its extent is trimmed to what clutter supports
+    # (fit.final), the background rule; either way the message says against what
+    assert re.search(r"explains only \d+ points within [\d.]+ mm, hardly more than the \d+ that (points spread "
+                     r"evenly over the scan's box would put within the same distance|the points around it would put "
+                     r"there)", r.stderr), r.stderr
     assert not (tmp_path / "out" / "result.json").exists()
 
 

@@ -191,6 +191,17 @@ def background_density(points: np.ndarray, n_represented: int) -> float:
     return float(n_represented / box_volume(points))
 
 
+def shell_density(d: np.ndarray, area: float, inner: float, outer: float) -> float:
+    """Points per m^3 between `inner` and `outer` from a surface of `area` m^2, given the points'
+    distances d to it: the clutter around a fitted model (the shell's volume taken as
+    2 area (outer - inner), both sides; its edges make it a little more, so the estimate errs
+    high). 0 for a model without area (planes)."""
+    if area <= 0:
+        return 0.0
+    n = int(np.count_nonzero((d >= inner) & (d < outer)))
+    return n / (2.0 * area * (outer - inner))
+
+
 def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
     """Robust: F = sum_i 1 - exp(-d_i^2/sigma^2) + rho sqrt(pi) sigma A(theta).
 

@@ -15,16 +15,15 @@ from genfit.fit.objective import (background_density, batch_violation, box_volum
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.moves import IntegerMoves
-from genfit.fit.polish import newton, polish
+from genfit.fit.final import final_polish
+from genfit.fit.polish import polish
 from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool, dist_fn as _dist  # noqa: F401  (INLIER_SIGMAS, SHELL: used by callers)
 from genfit.fit.search import anneal_search, distinct
-from genfit.fit.support import prune
 from genfit.problem import FitProblem, ScanInfo
 from genfit.result import FitResult
 
 MAX_PLANES_OUT = 3   # degenerate candidates (fit.degenerate) replaced by a new search, per instance
 POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
-FINAL_PRIOR = 0.1    # the share of the area prior kept in the last polish, over all the points near the model
 HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
 HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
@@ -161,21 +160,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         for theta, v in ex.map(candidate, distinct(pop, en, lo, hi, cfg.candidates)):
             if v < best_v:
                 best, best_v = theta, v
-    near = None
-    if len(psub) < len(points):
-        near = grid.near(_dist(problem, best), 6 * sigma_f).points if grid else _near(problem, best, points, 6 * sigma_f)
-        if len(near):
-            # paper 1's sum and a tenth of the area prior: the whole prior's constant pull on the
-            # surface area would bias radii by about one standard error at 50k points
-            # (benchmarks/uncertainty.py); without any, an extent the data do not bound (a tread's
-            # width beyond its last points) drifts in the flat landscape
-            best, _ = newton(obj, best, near, sigma_f ** 2, lo, hi, integ, rho=FINAL_PRIOR * rho_all)
-    if moves.ok:  # repeated parts: a row's ends without data of their own come off (fit.support)
-        near = _near(problem, best, points, 6 * sigma_f) if near is None else near
-        best, pruned = prune(problem, obj, moves, best, near, sigma_f, INLIER_SIGMAS * sigma_f, lo, hi, integ,
-                             rho=FINAL_PRIOR * rho_all)
-        if pruned:
-            history.append({"stage": "pruned", "parts": pruned})
+    best = final_polish(problem, obj, moves, best, points, psub, grid, sigma_f, rho_all, lo, hi, integ, history)
     if grid is not None:  # the points beyond 6 sigma count 1 each (to within exp(-36))
         nr = grid.near(_dist(problem, best), 6 * sigma_f)
         best_v = float(obj.value(best, nr.points, sigma_f ** 2, rho_all)) + nr.n_far
