@@ -93,3 +93,29 @@ def test_the_pool_tells_which_instance_explained_a_candidates_points():
     k, n = pool.explained_by(pb, ta + [0.002, 0, 0, 0], 0.01)
     assert k == 0 and n > 2900
     assert pool.explained_by(pb, tb, 0.01) == (0, 0)
+
+
+def test_doubtful_search_results_are_named():
+    """fit.run._doubt: a row with columns off the real ones, or one --instances auto would reject,
+    is searched for again (RESTART_RULE); the real row is not."""
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.objective import sigma_for_noise
+    from genfit.fit.pool import Pool
+    from genfit.fit.run import FitConfig, _doubt
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    truth = dict(count=[3], first=[-3.75, 0.0], last=[3.75, 0.0], radius=[0.4], base=[0.0], height=[8.0])
+    pts = scan_of("stdlib:column_row", truth, 20000, 0.01, 0.05, 1)
+    pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[0.0], height=[8.0]))
+    sigma = sigma_for_noise(0.01)
+
+    def doubt(theta, instances="auto"):
+        return _doubt(pb, {"theta": np.array(theta, float), "sigma": sigma}, pts, Pool(pts, False),
+                      FitConfig(instances=instances))
+
+    assert doubt([3, -3.75, 0.0, 3.75, 0.0, 0.4]) is None
+    # the first column in place, the others 0.4 and 0.9 m off theirs
+    assert re.match(r"its part column\[[12]\] holds \d+ of \d+ inliers", doubt([3, -3.75, 0.0, 4.6, 0.4, 0.4]))
+    assert re.match(r"its part column\[\d\] holds", doubt([3, -3.75, 0.0, 4.6, 0.4, 0.4], instances=1))
+    # a row standing beside the real one: nothing but the clutter's points
+    assert doubt([3, -3.75, 3.0, 3.75, 3.0, 0.4]).endswith("would be rejected")

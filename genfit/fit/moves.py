@@ -154,6 +154,25 @@ def weak_end(labels: list[str], active: np.ndarray, support: np.ndarray) -> int 
     return None
 
 
+def weak_part(labels: list[str], active: np.ndarray, support: np.ndarray, share: float = WEAK) -> int | None:
+    """Index of an active repeated part `name[k]` (of a name with 2 or more active parts) whose
+    support is below `share` x the best of its name's; None when every one holds data: a row
+    with a column standing on the platform between real ones (a comb), or one off the real row."""
+    groups: dict[str, list[int]] = {}
+    for i, lab in enumerate(labels):
+        m = _INDEX.match(lab)
+        if m and active[i]:
+            groups.setdefault(m.group(1), []).append(i)
+    for parts in groups.values():
+        if len(parts) < 2:
+            continue
+        best = max(support[i] for i in parts)
+        for i in parts:
+            if support[i] < share * best:
+                return i
+    return None
+
+
 def without_part(moves: IntegerMoves, theta: np.ndarray, part: int, tol: float) -> np.ndarray | None:
     """The neighbour (moves.neighbours) with fewer active parts in which no part stands where
     `part` stood (within tol, m): the row shrunk at that end, the others kept in place. Of

@@ -14,11 +14,12 @@ from genfit.fit.objective import (background_density, batch_violation, box_volum
                                   over_blocks, sigma_for_noise, single_ok)
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
-from genfit.fit.moves import IntegerMoves
+from genfit.fit.moves import IntegerMoves, weak_part
 from genfit.fit.final import final_polish
 from genfit.fit.polish import polish
 from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool, dist_fn as _dist  # noqa: F401  (INLIER_SIGMAS, SHELL: used by callers)
 from genfit.fit.search import anneal_search, distinct
+from genfit.fit.support import part_support
 from genfit.problem import FitProblem, ScanInfo
 from genfit.result import FitResult
 
@@ -27,6 +28,11 @@ POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
 HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
 HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
+REJECTED = "would be rejected"
+DOUBT_SHARE = 0.5    # a repeated part with under this share of its best sibling's inliers makes a result doubtful
+RESTART_RULE = ("a search's result is doubtful when --instances auto would reject it, or when a repeated part holds "
+                "under a tenth of the inliers of the best of its name; it is searched for once more (a new "
+                "subsample and seed), and the one of lower objective kept")
 DUPLICATE_RULE = ("a candidate is the same object as an earlier instance when more of the points within its inlier "
                   "distance were that instance's inliers than are new; it is not reported, and its new inliers are "
                   "taken out")
@@ -49,6 +55,7 @@ class FitConfig:
     gens_per_stage: int = 40
     min_generations: int = 160          # DE generations in all, however few sigma stages there are
     candidates: int = 2                 # distinct DE members carried into the polish
+    restarts: int = 2                   # new searches for a doubtful result (see RESTART_RULE)
     sigma0: float = 0.01                # first sigma of the schedule, as a fraction of the scan diagonal
     min_inliers: int = 30
     metric: str = "data-to-model"      # or "model-to-data" (paper 2; see fit.match)
@@ -206,6 +213,28 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
     return theta
 
 
+def _doubt(problem: FitProblem, run: dict, remaining: np.ndarray, pool: Pool, cfg: FitConfig) -> str | None:
+    """Why fit_one's result may be one of the search's traps (see RESTART_RULE), or None: on the
+    2M temple, a third of the searches for a short row ended in fat columns spanning the temple
+    (rejected), a comb through the platform's middle or a row with columns off the real ones
+    (which hold a few of the real columns' points: 0.1-0.2 of the one on its place)."""
+    theta, thr = run["theta"], INLIER_SIGMAS * run["sigma"]
+    auto = cfg.instances == "auto"
+    near, background = pool.inliers(problem, theta, thr, background=auto)
+    n_in = int(near.sum())
+    if auto:
+        chance = chance_inliers(problem, theta, remaining, thr)
+        if n_in < cfg.min_inliers or n_in < 2 * chance + 5 * math.sqrt(chance) or \
+                n_in < 2 * background + 5 * math.sqrt(background):
+            return f"the candidate ({n_in} inliers) {REJECTED}"
+    if problem.part_frames is not None and any("[" in lab for lab in problem.part_labels):
+        sup = part_support(problem, theta, remaining[near], thr)
+        weak = weak_part(problem.part_labels, np.asarray(problem.part_frames(theta)[1]), sup, DOUBT_SHARE)
+        if weak is not None:
+            return f"its part {problem.part_labels[weak]} holds {int(sup[weak])} of {int(sup.max())} inliers"
+    return None
+
+
 def chance_inliers(problem: FitProblem, theta, points: np.ndarray, t: float) -> float:
     """Inliers a candidate would collect from `points` spread evenly over their box: the density
     n / V times its shell of half-width t, 2 t A (A the surface area; an unbounded plane counts
@@ -244,7 +273,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     eps, eps_src = noise_level(points, cfg, rng)
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
     pool = Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS)
-    instances, runs, stop, planes_out, duplicates = [], [], None, [], []
+    instances, runs, stop, planes_out, duplicates, restarts = [], [], None, [], [], []
     for idx in range(n_max + MAX_DUPLICATES):
         if len(instances) >= n_max or len(duplicates) > MAX_DUPLICATES:
             break
@@ -253,6 +282,16 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
             break
         _say(cfg, f"instance {idx}: {len(remaining)} points")
         run = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
+        rejections = 0
+        for _ in range(cfg.restarts):
+            why = _doubt(problem, run, remaining, pool, cfg)
+            rejections = rejections + 1 if why and why.endswith(REJECTED) else 0
+            if why is None or rejections == 2:  # rejected twice in a row: most likely nothing is left
+                break
+            _say(cfg, f"instance {idx}: {why}; searching again")
+            again = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
+            restarts.append({"instance": idx, "why": why, "objective": run["value"], "again": again["value"]})
+            run = again if again["value"] < run["value"] else run
         for attempt in range(MAX_PLANES_OUT + 1):
             thr = INLIER_SIGMAS * run["sigma"]
             auto = cfg.instances == "auto"
@@ -323,4 +362,5 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                **({"planes_taken_out": {"rule": PLANE_RULE, "planes": planes_out}}
                                   if planes_out else {}),
                                **({"duplicates": {"rule": DUPLICATE_RULE, "candidates": duplicates}}
-                                  if duplicates else {})})
+                                  if duplicates else {}),
+                               **({"restarts": {"rule": RESTART_RULE, "searches": restarts}} if restarts else {})})
