@@ -117,5 +117,13 @@ def test_doubtful_search_results_are_named():
     # the first column in place, the others 0.4 and 0.9 m off theirs
     assert re.match(r"its part column\[[12]\] holds \d+ of \d+ inliers", doubt([3, -3.75, 0.0, 4.6, 0.4, 0.4]))
     assert re.match(r"its part column\[\d\] holds", doubt([3, -3.75, 0.0, 4.6, 0.4, 0.4], instances=1))
-    # a row standing beside the real one: nothing but the clutter's points
-    assert doubt([3, -3.75, 3.0, 3.75, 3.0, 0.4]).endswith("would be rejected")
+    # a row standing beside the real one gathers what chance would: the search found nothing, no restart
+    assert doubt([3, -3.75, 3.0, 3.75, 3.0, 0.4]) is None
+    # fat columns crossing a dense slab, in a scan whose box is mostly empty (as a temple's is): rings
+    # of the slab's points, many more than chance would put there but no more than the slab puts
+    # around them
+    rng = np.random.default_rng(2)
+    slab = np.column_stack([rng.uniform(-6, 6, 40000), rng.uniform(-2, 2, 40000), rng.normal(4.0, 0.01, 40000)])
+    far = rng.uniform([-30, -30, 0], [30, 30, 20], size=(300, 3))
+    pts = np.concatenate([pts, slab, far])
+    assert doubt([3, -3.75, 0.0, 3.75, 0.0, 1.2]).endswith("would be rejected")

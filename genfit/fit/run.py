@@ -30,7 +30,8 @@ HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
 REJECTED = "would be rejected"
 DOUBT_SHARE = 0.5    # a repeated part with under this share of its best sibling's inliers makes a result doubtful
-RESTART_RULE = ("a search's result is doubtful when --instances auto would reject it, or when a repeated part holds "
+RESTART_RULE = ("a search's result is doubtful when --instances auto would reject it although it explains more points "
+                "than chance would put there, or when a repeated part holds "
                 "under a tenth of the inliers of the best of its name; it is searched for once more (a new "
                 "subsample and seed), and the one of lower objective kept")
 DUPLICATE_RULE = ("a candidate is the same object as an earlier instance when more of the points within its inlier "
@@ -226,7 +227,8 @@ def _doubt(problem: FitProblem, run: dict, remaining: np.ndarray, pool: Pool, cf
         chance = chance_inliers(problem, theta, remaining, thr)
         if n_in < cfg.min_inliers or n_in < 2 * chance + 5 * math.sqrt(chance) or \
                 n_in < 2 * background + 5 * math.sqrt(background):
-            return f"the candidate ({n_in} inliers) {REJECTED}"
+            # below what chance gives, the search found nothing (the scan's last search, most often)
+            return None if n_in < max(cfg.min_inliers, chance) else f"the candidate ({n_in} inliers) {REJECTED}"
     if problem.part_frames is not None and any("[" in lab for lab in problem.part_labels):
         sup = part_support(problem, theta, remaining[near], thr)
         weak = weak_part(problem.part_labels, np.asarray(problem.part_frames(theta)[1]), sup, DOUBT_SHARE)
