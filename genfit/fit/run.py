@@ -31,9 +31,9 @@ MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
 REJECTED = "would be rejected"
 DOUBT_SHARE = 0.5    # a repeated part with under this share of its best sibling's inliers makes a result doubtful
 RESTART_RULE = ("a search's result is doubtful when --instances auto would reject it although it explains more points "
-                "than chance would put there, or when a repeated part holds "
-                "under a tenth of the inliers of the best of its name; it is searched for once more (a new "
-                "subsample and seed), and the one of lower objective kept")
+                "than chance would put there, or when a repeated part holds under half the inliers of the best of "
+                "its name; it is searched for again (a new subsample and seed; at most twice, and not after two "
+                "rejections in a row), and the result of lower objective is kept")
 DUPLICATE_RULE = ("a candidate is the same object as an earlier instance when more of the points within its inlier "
                   "distance were that instance's inliers than are new; it is not reported, and its new inliers are "
                   "taken out")
