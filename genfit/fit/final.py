@@ -18,11 +18,6 @@ FINAL_PRIOR = 0.1     # the least share of the scan's mean density kept as the l
 CLUTTER_MARGIN = 1.5  # ... and that density at least this many times the clutter around the model
 CLUTTER_SHELL = (2.0, 6.0)  # where the clutter is counted: inlier distances from the model
 TRIM_ITERS = 40       # the trimming polish's L-BFGS iterations
-TRIM_RULE = ("a polish under a strong area prior (the geometric mean of the clutter's density around the model and "
-             "its inliers' density per area over sqrt(pi) sigma), relaxed again, is kept when the inliers it "
-             "loses are no more than 2 e + 5 sqrt(e), e being what the clutter puts within the inlier distance of "
-             "the surface it gives up")
-
 
 def final_polish(problem: FitProblem, obj: Objective, moves, theta, points: np.ndarray, psub: np.ndarray,
                  grid: CellGrid | None, sigma_f: float, rho_all: float, lo, hi, integ,
@@ -30,7 +25,7 @@ def final_polish(problem: FitProblem, obj: Objective, moves, theta, points: np.n
     """theta polished on the points within 6 sigma_f of the model (of the scan's mean density
     rho_all); `psub`: the polish subsample, on which the trimming polish runs; steps go into
     `history`."""
-    near, clutter = around(problem, theta, points, grid, sigma_f)
+    near, d_near, clutter = around(problem, theta, points, grid, sigma_f)
     if len(near) == 0:
         return theta
     s2, t = sigma_f ** 2, INLIER_SIGMAS * sigma_f
@@ -38,8 +33,8 @@ def final_polish(problem: FitProblem, obj: Objective, moves, theta, points: np.n
     # and biases radii by about one standard error at 50k points (benchmarks/uncertainty.py); a
     # prior below the clutter's density makes surface running on over clutter a gain
     rho = min(rho_all, max(FINAL_PRIOR * rho_all, CLUTTER_MARGIN * clutter))
-    trimmed = _trimmed(problem, obj, theta, near, psub, len(psub) / len(points), sigma_f, rho, clutter, lo, hi,
-                       integ)
+    trimmed = _trimmed(problem, obj, theta, near, int(np.count_nonzero(d_near < t)), psub, len(psub) / len(points),
+                       sigma_f, rho, clutter, lo, hi, integ)
     if trimmed is not None:
         theta, gave_up = trimmed
         history.append({"stage": "trimmed", "area_m2": gave_up})
@@ -52,9 +47,10 @@ def final_polish(problem: FitProblem, obj: Objective, moves, theta, points: np.n
     return theta
 
 
-def around(problem: FitProblem, theta, points, grid: CellGrid | None, sigma_f: float) -> tuple[np.ndarray, float]:
-    """(the points within 6 sigma_f of the model at theta, the clutter's density around it: points
-    per m^3 CLUTTER_SHELL inlier distances out, objective.shell_density)."""
+def around(problem: FitProblem, theta, points, grid: CellGrid | None,
+           sigma_f: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """(the points within 6 sigma_f of the model at theta, their distances, the clutter's density
+    around it: points per m^3 CLUTTER_SHELL inlier distances out, objective.shell_density)."""
     t = INLIER_SIGMAS * sigma_f
     inner, outer = CLUTTER_SHELL[0] * t, CLUTTER_SHELL[1] * t
     reach = max(outer, 6 * sigma_f)
@@ -64,11 +60,13 @@ def around(problem: FitProblem, theta, points, grid: CellGrid | None, sigma_f: f
     else:
         d = over_blocks(dist_fn(problem, theta), points)
         pts, d = points[d < reach], d[d < reach]
-    return pts[d < 6 * sigma_f], shell_density(d, _area(problem, theta), inner, outer)
+    keep = d < 6 * sigma_f
+    return pts[keep], d[keep], shell_density(d, _area(problem, theta), inner, outer)
 
 
-def _trimmed(problem, obj, theta, near, psub, frac, sigma_f, rho, clutter, lo, hi, integ):
-    """(theta trimmed and relaxed, the area it gave up) or None where that is not better supported.
+def _trimmed(problem, obj, theta, near, n_near_in, psub, frac, sigma_f, rho, clutter, lo, hi, integ):
+    """(theta trimmed and relaxed, the area it gave up) or None where that is not better supported;
+    n_near_in: theta's inliers among `near`.
 
     An extent the data do not bound (a tread's width beyond its last points) sits wherever the
     search left it: the few clutter points it gathers there outweigh any prior weak enough to
@@ -82,31 +80,28 @@ def _trimmed(problem, obj, theta, near, psub, frac, sigma_f, rho, clutter, lo, h
     (its inliers per m^2 over sqrt(pi) sigma, what a surface gains per m^3 of prior): an edge
     moves in while what lies beyond it is nearer the clutter's density than the surface's (on
     the stairs a factor ~45 from either). psub is a `frac` share of the points."""
-    if problem.area is None:
+    area = _area(problem, theta)
+    if area <= 0:
         return None
     s2, t = sigma_f ** 2, INLIER_SIGMAS * sigma_f
     d = over_blocks(dist_fn(problem, theta), psub)
-    sub, n_in, area = psub[d < 6 * sigma_f], int(np.count_nonzero(d < t)), _area(problem, theta)
-    if n_in == 0 or area <= 0:
+    sub, n_in = psub[d < 6 * sigma_f], int(np.count_nonzero(d < t))
+    if n_in == 0:
         return None
     strong_rho = math.sqrt(frac * clutter * n_in / (area * math.sqrt(math.pi) * sigma_f))
     strong, _ = polish(obj, theta, sub, s2, lo, hi, integ, maxiter=TRIM_ITERS, rho=max(strong_rho, frac * rho))
-    gave_up = _area(problem, theta) - _area(problem, strong)
-    if not gave_up > 1e-3 * _area(problem, theta):
+    if not area - _area(problem, strong) > 1e-3 * area:
         return None  # nothing to trim: the plain polish follows
     relaxed, _ = polish(obj, strong, near, s2, lo, hi, integ, maxiter=TRIM_ITERS, rho=rho)
     relaxed, _ = newton(obj, relaxed, near, s2, lo, hi, integ, rho=rho)
-    gave_up = _area(problem, theta) - _area(problem, relaxed)
+    gave_up = area - _area(problem, relaxed)
     if gave_up <= 0:
         return None
     e = clutter * 2 * t * gave_up
-    lost = _inliers(problem, theta, near, t) - _inliers(problem, relaxed, near, t)
+    lost = n_near_in - int(np.count_nonzero(over_blocks(dist_fn(problem, relaxed), near) < t))
     return (relaxed, gave_up) if lost <= 2 * e + 5 * math.sqrt(e) else None
 
 
 def _area(problem: FitProblem, theta) -> float:
     return float(problem.area(theta)) if problem.area is not None else 0.0
 
-
-def _inliers(problem: FitProblem, theta, points, t: float) -> int:
-    return int(np.count_nonzero(over_blocks(dist_fn(problem, theta), points) < t))

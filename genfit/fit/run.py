@@ -214,6 +214,12 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
     return theta
 
 
+def _auto_rejects(n_in: int, chance: float, background: float) -> tuple[bool, bool]:
+    """(by chance, by background): whether --instances auto rejects a candidate of n_in inliers
+    for each of the two estimates of what it would collect anyway (AUTO_RULE)."""
+    return n_in < 2 * chance + 5 * math.sqrt(chance), n_in < 2 * background + 5 * math.sqrt(background)
+
+
 def _doubt(problem: FitProblem, run: dict, remaining: np.ndarray, pool: Pool, cfg: FitConfig) -> str | None:
     """Why fit_one's result may be one of the search's traps (see RESTART_RULE), or None: on the
     2M temple, a third of the searches for a short row ended in fat columns spanning the temple
@@ -225,8 +231,7 @@ def _doubt(problem: FitProblem, run: dict, remaining: np.ndarray, pool: Pool, cf
     n_in = int(near.sum())
     if auto:
         chance = chance_inliers(problem, theta, remaining, thr)
-        if n_in < cfg.min_inliers or n_in < 2 * chance + 5 * math.sqrt(chance) or \
-                n_in < 2 * background + 5 * math.sqrt(background):
+        if n_in < cfg.min_inliers or any(_auto_rejects(n_in, chance, background)):
             # below what chance gives, the search found nothing (the scan's last search, most often)
             return None if n_in < max(cfg.min_inliers, chance) else f"the candidate ({n_in} inliers) {REJECTED}"
     if problem.part_frames is not None and any("[" in lab for lab in problem.part_labels):
@@ -300,8 +305,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
             near, background = pool.inliers(problem, run["theta"], thr, background=auto)
             n_in = int(near.sum())
             chance = chance_inliers(problem, run["theta"], remaining, thr)
-            by_chance = auto and n_in < 2 * chance + 5 * math.sqrt(chance)
-            by_background = auto and n_in < 2 * background + 5 * math.sqrt(background)
+            by_chance, by_background = _auto_rejects(n_in, chance, background) if auto else (False, False)
             rejected = n_in < cfg.min_inliers or by_chance or by_background
             # a curved candidate lying on a big plane (a roller on a table): see fit.degenerate
             piece = None if rejected or attempt == MAX_PLANES_OUT or not has_curved_parts(problem.parts(run["theta"])) \
