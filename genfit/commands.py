@@ -28,7 +28,18 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
                 as_json, formats, settings_fn, roi_fn, values_fn, exclude=(), up=None, metric="data-to-model",
                 roi_points=None, template_samples=595, mesh_unit="1mm") -> None:
     """Fit one model, or several (model selection: each fitted, ranked by RANKING_RULE, the winner's
-    result written with `ranking`)."""
+    result written with `ranking`). The CAD exporters get ready in a worker process meanwhile
+    (export.worker)."""
+    from genfit.export.worker import Prepared
+    with Prepared(formats) as prepared:
+        _fit_command(models, cloud_path, outdir, sets, bounds, noise, instances, roi, objective, seed, as_json,
+                     formats, settings_fn, roi_fn, values_fn, exclude, up, metric, roi_points, template_samples,
+                     mesh_unit, prepared)
+
+
+def _fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
+                 as_json, formats, settings_fn, roi_fn, values_fn, exclude, up, metric, roi_points,
+                 template_samples, mesh_unit, prepared) -> None:
     import math
 
     import numpy as np
@@ -91,6 +102,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         eps = estimate_noise(cloud.points - np.asarray(origin), np.random.default_rng(seed))
         noise_source = "estimated (median thickness of 16-point neighbourhoods)"
     fits = []
+    prepared.start()  # the input is read and the models load: from here on the fit will most likely run
     for model, program, (s_m, b_m) in zip(models, programs, given):
         sets_v, bounds_v = settings_fn(program, s_m, b_m)
         result, problem = _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective,
@@ -123,7 +135,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     written = []
     if formats:
         from genfit.export.run import export_result
-        written = export_result(result, formats, outdir, points=scan_points)
+        written = export_result(result, formats, outdir, points=scan_points, prepared=prepared)
     save_result(result, outdir / "result.json")  # last: its presence means the run completed
     if as_json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")

@@ -44,14 +44,17 @@ def _scan_points(result: FitResult, cloud: str | None):
 
 
 def export_result(result: FitResult, formats, outdir: Path, cloud: str | None = None,
-                  base_iri: str | None = None, namespaces: dict | None = None, points=None) -> list[Path]:
+                  base_iri: str | None = None, namespaces: dict | None = None, points=None,
+                  prepared=None) -> list[Path]:
     """Write the formats into outdir; returns the paths written. `points`: the scan's points in
-    its own coordinates, when the caller has them (genfit fit --formats)."""
+    its own coordinates, when the caller has them (genfit fit --formats). `prepared`: an
+    export.worker.Prepared that writes the CAD formats (else, or if it cannot, they are written here)."""
     outdir = Path(outdir)
     plane_size = result.settings.get("plane_size", 2.0)
     written: list[Path] = []
-    cad: dict[str, Path] = {}
     formats = list(formats)
+    cad: dict[str, Path] = (prepared.export(result, outdir, plane_size) if prepared is not None else None) or {}
+    formats = [f for f in formats if f not in cad]
     if "step" in formats:
         from genfit.export.step import write_step
         cad["step"] = write_step(result, outdir / "model.step", plane_size)
