@@ -101,7 +101,7 @@ class Prepared:
         try:
             if proc.poll() is None:
                 proc.kill()
-            proc.wait(timeout=5)
+            proc.wait(timeout=1)
         except (OSError, subprocess.TimeoutExpired):
             pass
         for f in (proc.stdin, proc.stdout):
