@@ -45,6 +45,7 @@ class Param:
     hi: np.ndarray | None
     fixed: np.ndarray | None  # set: not a fit variable
     default: np.ndarray | None = None
+    placed: bool = False      # its declared range or value reads the scan (scan.xy, scan.zmin ...): it places the object
 
     @property
     def free(self) -> bool:
@@ -82,6 +83,17 @@ class ParamSpec:
         lo = np.concatenate([p.lo for p in self.free]) if self.free else np.zeros(0)
         hi = np.concatenate([p.hi for p in self.free]) if self.free else np.zeros(0)
         return lo.astype(float), hi.astype(float)
+
+    def sizes(self) -> list[int]:
+        """Indices into theta of the free lengths whose declaration does not read the scan: sizes
+        (a radius, a rise), which a scene's instances of one model often share; positions,
+        angles and counts are not."""
+        out, k = [], 0
+        for p in self.free:
+            if p.type == "length" and p.size == 1 and not p.placed:
+                out.append(k)
+            k += p.size
+        return out
 
     def integrality(self) -> np.ndarray:
         return np.concatenate([[p.integer] * p.size for p in self.free]).astype(bool) \

@@ -2,6 +2,7 @@
 its own process; when it cannot do the job the caller is told (None) and nothing half-written stays."""
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -20,7 +21,10 @@ def _result(kind="cylinder"):
 
 
 def _body(path):
-    return [ln for ln in path.read_text().splitlines() if not ln.startswith("FILE_NAME")]
+    """The STEP text but its time stamp and the ids of assembly links (OCCT counts those on over
+    the files one process writes)."""
+    return [re.sub(r"NEXT_ASSEMBLY_USAGE_OCCURRENCE\('\d+'", "NAUO(", ln) for ln in path.read_text().splitlines()
+            if not ln.startswith("FILE_NAME")]
 
 
 def test_worker_writes_the_same_step_and_gltf_as_the_process(tmp_path, monkeypatch):

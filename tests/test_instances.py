@@ -1,5 +1,5 @@
 """Several instances: `--instances auto` keeps extracting while an instance explains clearly more
-points than chance would (fit.run.chance_inliers), and stops with exit code 3 on pure clutter."""
+points than chance would (fit.auto.chance_inliers), and stops with exit code 3 on pure clutter."""
 import re
 
 import numpy as np
@@ -96,12 +96,12 @@ def test_the_pool_tells_which_instance_explained_a_candidates_points():
 
 
 def test_doubtful_search_results_are_named():
-    """fit.run._doubt: a row with columns off the real ones, or one --instances auto would reject,
+    """fit.auto.doubt: a row with columns off the real ones, or one --instances auto would reject,
     is searched for again (RESTART_RULE); the real row is not."""
     from genfit.compiler.lower import compile_problem
     from genfit.fit.objective import sigma_for_noise
     from genfit.fit.pool import Pool
-    from genfit.fit.run import FitConfig, _doubt
+    from genfit.fit.auto import doubt as _doubt
     from genfit.load import load_model
     from genfit.problem import ScanInfo
     truth = dict(count=[3], first=[-3.75, 0.0], last=[3.75, 0.0], radius=[0.4], base=[0.0], height=[8.0])
@@ -111,14 +111,15 @@ def test_doubtful_search_results_are_named():
 
     def doubt(theta, instances="auto"):
         return _doubt(pb, {"theta": np.array(theta, float), "sigma": sigma}, pts, Pool(pts, False),
-                      FitConfig(instances=instances))
+                      instances == "auto", 30)
 
     assert doubt([3, -3.75, 0.0, 3.75, 0.0, 0.4]) is None
     # the first column in place, the others 0.4 and 0.9 m off theirs
     assert re.match(r"its part column\[[12]\] holds \d+ of \d+ inliers", doubt([3, -3.75, 0.0, 4.6, 0.4, 0.4]))
     assert re.match(r"its part column\[\d\] holds", doubt([3, -3.75, 0.0, 4.6, 0.4, 0.4], instances=1))
-    # a row standing beside the real one gathers what chance would: the search found nothing, no restart
-    assert doubt([3, -3.75, 3.0, 3.75, 3.0, 0.4]) is None
+    # a row standing beside the real one gathers what chance would: the search found nothing (searched
+    # for again only with its sizes narrowed to instances found before, SIBLING_RULE)
+    assert doubt([3, -3.75, 3.0, 3.75, 3.0, 0.4]).endswith("no more than chance would")
     # fat columns crossing a dense slab, in a scan whose box is mostly empty (as a temple's is): rings
     # of the slab's points, many more than chance would put there but no more than the slab puts
     # around them

@@ -55,7 +55,17 @@ def _declared(p: ir.Param, ev: Evaluator, name: str | None = None) -> Param:
     if p.default is not None:
         dflt = _np(ev.expr(p.default, {}), size)
     fixed = dflt if (lo is None and dflt is not None) else None
-    return Param(name or p.name, p.type, size, lo, hi, fixed, dflt)
+    return Param(name or p.name, p.type, size, lo, hi, fixed, dflt, _mentions_scan([p.lo, p.hi, p.default]))
+
+
+def _mentions_scan(e) -> bool:
+    """Whether an expression reads scan.* (a declared range `in scan.xy`, `in 0 .. scan.diag`)."""
+    if isinstance(e, ir.Name):
+        return e.id == "scan"
+    if isinstance(e, (list, tuple)):
+        return any(_mentions_scan(x) for x in e)
+    fields = getattr(e, "__dataclass_fields__", None)
+    return bool(fields) and any(_mentions_scan(getattr(e, f)) for f in fields if f != "span")
 
 
 def _fmt(a) -> str:
@@ -102,7 +112,7 @@ def build_spec(program: ir.Program, scan: ScanInfo | None, sets: dict[str, list[
                 raise UsageError(f"empty or reversed range {_fmt(lo)} .. {_fmt(hi)}", field=f"--bound {name}")
             if p.type == "bool":
                 raise UsageError("a bool parameter has no range", field=f"--bound {name}")
-            q = Param(name, p.type, size, lo, hi, None, q.default)
+            q = Param(name, p.type, size, lo, hi, None, q.default, q.placed)
         if name in sets:
             v = np.asarray(sets[name], float).reshape(-1)
             if v.size not in (1, size) or (v.size == 1 and size > 1):
@@ -111,7 +121,7 @@ def build_spec(program: ir.Program, scan: ScanInfo | None, sets: dict[str, list[
             v = np.broadcast_to(v, (size,)).copy()
             if p.type == "int" and np.any(v != np.round(v)):
                 raise UsageError(f"'{name}' is an integer, not {_fmt(v)}", field=f"--set {name}")
-            q = Param(name, p.type, size, q.lo, q.hi, v, q.default)
+            q = Param(name, p.type, size, q.lo, q.hi, v, q.default, q.placed)
         if not q.free and q.fixed is None and q.default is None:
             raise UsageError(f"parameter '{name}' has no value", field=name, hint=f"use --set {name}=VALUE")
         params.append(q)

@@ -14,12 +14,13 @@ from genfit.fit.objective import (background_density, batch_violation, box_volum
                                   over_blocks, sigma_for_noise, single_ok)
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
-from genfit.fit.moves import IntegerMoves, weak_part
+from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
+                             chance_inliers, doubt, sibling_bounds)
+from genfit.fit.moves import IntegerMoves
 from genfit.fit.final import final_polish
 from genfit.fit.polish import polish
 from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool, dist_fn as _dist  # noqa: F401  (INLIER_SIGMAS, SHELL: used by callers)
 from genfit.fit.search import anneal_search, distinct
-from genfit.fit.support import part_support
 from genfit.problem import FitProblem, ScanInfo
 from genfit.result import FitResult
 
@@ -28,20 +29,6 @@ POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
 HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
 HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
-REJECTED = "would be rejected"
-DOUBT_SHARE = 0.5    # a repeated part with under this share of its best sibling's inliers makes a result doubtful
-RESTART_RULE = ("a search's result is doubtful when --instances auto would reject it although it explains more points "
-                "than chance would put there, or when a repeated part holds under half the inliers of the best of "
-                "its name; it is searched for again (a new subsample and seed; at most twice, and not after two "
-                "rejections in a row), and the result of lower objective is kept")
-DUPLICATE_RULE = ("a candidate is the same object as an earlier instance when more of the points within its inlier "
-                  "distance were that instance's inliers than are new; it is not reported, and its new inliers are "
-                  "taken out")
-AUTO_RULE = (f"an instance is kept while its inliers >= 2 c + 5 sqrt(c), both for c = chance (the points left, "
-             f"spread evenly over their box, within the inlier distance of its surface) and for c = background "
-             f"(the points 1 to {SHELL:g} inlier distances from its surface, / {SHELL - 1:g}: what the "
-             f"surroundings put in a band of the inliers' width)")
-
 
 @dataclass
 class FitConfig:
@@ -87,11 +74,12 @@ def _near(problem: FitProblem, theta, points, cut: float) -> np.ndarray:
 
 
 def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig, rng,
-            grid: CellGrid | None = None) -> dict:
+            grid: CellGrid | None = None, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """One instance: DE with annealed sigma on a subsample, then polish of the best distinct members.
-    grid: `points` bucketed (fit.grid), for the passes over all of them."""
+    grid: `points` bucketed (fit.grid), for the passes over all of them. bounds: (lo, hi) within
+    the problem's own, e.g. fit.auto.sibling_bounds."""
     obj = make_objective(problem, cfg.objective)
-    lo, hi = problem.spec.bounds()
+    lo, hi = bounds if bounds is not None else problem.spec.bounds()
     integ = problem.spec.integrality()
     sigma_f = sigma_for_noise(eps)
     diag = ScanInfo.of(points).diag
@@ -214,46 +202,6 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
     return theta
 
 
-def _auto_rejects(n_in: int, chance: float, background: float) -> tuple[bool, bool]:
-    """(by chance, by background): whether --instances auto rejects a candidate of n_in inliers
-    for each of the two estimates of what it would collect anyway (AUTO_RULE)."""
-    return n_in < 2 * chance + 5 * math.sqrt(chance), n_in < 2 * background + 5 * math.sqrt(background)
-
-
-def _doubt(problem: FitProblem, run: dict, remaining: np.ndarray, pool: Pool, cfg: FitConfig) -> str | None:
-    """Why fit_one's result may be one of the search's traps (see RESTART_RULE), or None: on the
-    2M temple, a third of the searches for a short row ended in fat columns spanning the temple
-    (rejected), a comb through the platform's middle or a row with columns off the real ones
-    (which hold a few of the real columns' points: 0.1-0.2 of the one on its place)."""
-    theta, thr = run["theta"], INLIER_SIGMAS * run["sigma"]
-    auto = cfg.instances == "auto"
-    near, background = pool.inliers(problem, theta, thr, background=auto)
-    n_in = int(near.sum())
-    if auto:
-        chance = chance_inliers(problem, theta, remaining, thr)
-        if n_in < cfg.min_inliers or any(_auto_rejects(n_in, chance, background)):
-            # below what chance gives, the search found nothing (the scan's last search, most often)
-            return None if n_in < max(cfg.min_inliers, chance) else f"the candidate ({n_in} inliers) {REJECTED}"
-    if problem.part_frames is not None and any("[" in lab for lab in problem.part_labels):
-        sup = part_support(problem, theta, remaining[near], thr)
-        weak = weak_part(problem.part_labels, np.asarray(problem.part_frames(theta)[1]), sup, DOUBT_SHARE)
-        if weak is not None:
-            return f"its part {problem.part_labels[weak]} holds {int(sup[weak])} of {int(sup.max())} inliers"
-    return None
-
-
-def chance_inliers(problem: FitProblem, theta, points: np.ndarray, t: float) -> float:
-    """Inliers a candidate would collect from `points` spread evenly over their box: the density
-    n / V times its shell of half-width t, 2 t A (A the surface area; an unbounded plane counts
-    the box's V^(2/3)). --instances auto keeps an instance only with at least 2x that plus 5
-    Poisson standard deviations."""
-    vol = box_volume(points)
-    area = float(problem.area(theta)) if problem.area is not None else 0.0
-    if area <= 0:
-        area = vol ** (2 / 3)
-    return len(points) / vol * 2 * t * area
-
-
 def noise_level(points: np.ndarray, cfg: FitConfig, rng) -> tuple[float, str]:
     """The noise level eps (m) and where it came from: --noise, or estimated from the cloud."""
     if cfg.noise is not None:
@@ -290,14 +238,21 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         _say(cfg, f"instance {idx}: {len(remaining)} points")
         run = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
         rejections = 0
-        for _ in range(cfg.restarts):
-            why = _doubt(problem, run, remaining, pool, cfg)
-            rejections = rejections + 1 if why and why.endswith(REJECTED) else 0
-            if why is None or rejections == 2:  # rejected twice in a row: most likely nothing is left
+        siblings = sibling_bounds(problem, [r["theta"] for r in runs])
+        for k in range(cfg.restarts):
+            why = doubt(problem, run, remaining, pool, cfg.instances == "auto", cfg.min_inliers)
+            if why is None:
                 break
-            _say(cfg, f"instance {idx}: {why}; searching again")
-            again = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
-            restarts.append({"instance": idx, "why": why, "objective": run["value"], "again": again["value"]})
+            nothing = why.endswith(NOTHING)
+            rejections = rejections + 1 if nothing or why.endswith(REJECTED) else 0
+            narrow = siblings if k == 0 else None  # SIBLING_RULE
+            if rejections == 2 or (nothing and narrow is None):  # most likely nothing is left
+                break
+            _say(cfg, f"instance {idx}: {why}; searching again" +
+                 (" with " + ", ".join(f"{n} {a:.4g}..{b:.4g}" for n, (a, b) in narrow[2].items()) if narrow else ""))
+            again = fit_one(problem, remaining, eps, cfg, rng, pool.grid, bounds=narrow[:2] if narrow else None)
+            restarts.append({"instance": idx, "why": why, "objective": run["value"], "again": again["value"],
+                             **({"bounds": narrow[2]} if narrow else {})})
             run = again if again["value"] < run["value"] else run
         for attempt in range(MAX_PLANES_OUT + 1):
             thr = INLIER_SIGMAS * run["sigma"]
@@ -305,7 +260,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
             near, background = pool.inliers(problem, run["theta"], thr, background=auto)
             n_in = int(near.sum())
             chance = chance_inliers(problem, run["theta"], remaining, thr)
-            by_chance, by_background = _auto_rejects(n_in, chance, background) if auto else (False, False)
+            by_chance, by_background = auto_rejects(n_in, chance, background) if auto else (False, False)
             rejected = n_in < cfg.min_inliers or by_chance or by_background
             # a curved candidate lying on a big plane (a roller on a table): see fit.degenerate
             piece = None if rejected or attempt == MAX_PLANES_OUT or not has_curved_parts(problem.parts(run["theta"])) \
@@ -369,4 +324,5 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                   if planes_out else {}),
                                **({"duplicates": {"rule": DUPLICATE_RULE, "candidates": duplicates}}
                                   if duplicates else {}),
-                               **({"restarts": {"rule": RESTART_RULE, "searches": restarts}} if restarts else {})})
+                               **({"restarts": {"rule": RESTART_RULE, "siblings": SIBLING_RULE, "searches": restarts}}
+                                  if restarts else {})})
