@@ -3,6 +3,7 @@ points than chance would (fit.auto.chance_inliers), and stops with exit code 3 o
 import re
 
 import numpy as np
+import pytest
 
 from conftest import fit_points, run_cli, scan_of
 
@@ -128,3 +129,35 @@ def test_doubtful_search_results_are_named():
     far = rng.uniform([-30, -30, 0], [30, 30, 20], size=(300, 3))
     pts = np.concatenate([pts, slab, far])
     assert doubt([3, -3.75, 0.0, 3.75, 0.0, 1.2]).endswith("would be rejected")
+
+
+def test_sibling_bounds_narrow_the_sizes_only():
+    """fit.auto.sibling_bounds (SIBLING_RULE): a search again after instances were found ranges the
+    model's sizes over 1/1.25 .. 1.25x theirs, within the bounds; positions, counts, angles and
+    lengths declared from the scan keep their ranges."""
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.auto import sibling_bounds
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    scan = ScanInfo((-15, -10, 0), (15, 10, 9))
+    row = compile_problem(load_model("stdlib:column_row"), scan, sets=dict(base=[0.0], height=[8.0]))
+    lo, hi = row.spec.bounds()
+    assert sibling_bounds(row, []) is None
+    nlo, nhi, named = sibling_bounds(row, [np.array([11, -12.5, -7.5, 12.5, -7.5, 0.4]),
+                                           np.array([3, -12.5, -3.75, -12.5, 3.75, 0.36])])
+    assert named == {"radius": [pytest.approx(0.36 / 1.25), pytest.approx(0.5)]}
+    i = row.spec.names().index("radius")
+    assert (nlo[i], nhi[i]) == (pytest.approx(0.288), pytest.approx(0.5))
+    keep = np.arange(len(lo)) != i
+    assert np.array_equal(nlo[keep], lo[keep]) and np.array_equal(nhi[keep], hi[keep])
+    # within the user's own bounds; nothing to narrow once the band covers them
+    tight = compile_problem(load_model("stdlib:column_row"), scan, sets=dict(base=[0.0], height=[8.0]),
+                            bounds={"radius": ([0.38], [0.45])})
+    assert sibling_bounds(tight, [np.array([11, -12.5, -7.5, 12.5, -7.5, 0.4])]) is None
+    _, nhi, named = sibling_bounds(tight, [np.array([11, -12.5, -7.5, 12.5, -7.5, 0.34])])
+    assert named == {"radius": [pytest.approx(0.38), pytest.approx(0.425)]}
+    # a sphere's radius is declared from the scan: no size to narrow
+    sph = compile_problem(load_model("stdlib:sphere"), scan)
+    assert sph.spec.sizes() == [] and sibling_bounds(sph, [np.array([0.0, 0.0, 1.0, 0.5])]) is None
+    stairs = compile_problem(load_model("stdlib:stairway"), scan)
+    assert [stairs.spec.names()[k] for k in stairs.spec.sizes()] == ["rise", "going", "width"]
