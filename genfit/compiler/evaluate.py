@@ -6,6 +6,7 @@ each unrolled part carries a mask, so the structure is static and `theta` alone 
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -74,6 +75,7 @@ class Evaluator:
                  arrays: bool = False):
         self.program, self.scan, self.ranges = program, scan, ranges
         self.arrays = arrays  # compile translational loops to PartArrays (distance only, no labels)
+        self.lock = threading.RLock()  # model_call swaps self.ranges: one walk at a time (fit.warm traces in a thread)
 
     # --- expressions ---
     def expr(self, e, env: dict[str, Any]):
@@ -276,7 +278,8 @@ class Evaluator:
         raise ModelError("loop bounds must be integer parameters, constants, + - or *", e.span)
 
     def model_parts(self, values: dict[str, Any]) -> list[PartInst]:
-        return self.body(self.program.main.body, values, True, self.program.main)
+        with self.lock:
+            return self.body(self.program.main.body, values, True, self.program.main)
 
 
 def _static(*vals) -> bool:

@@ -229,7 +229,8 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         vals = values(theta)
         total = jnp.asarray(0.0)
         for r in program.main.requires:
-            a, b = ev.expr(r.left, vals), ev.expr(r.right, vals)
+            with ev.lock:
+                a, b = ev.expr(r.left, vals), ev.expr(r.right, vals)
             gap = (b - a) if r.op in (">=", ">") else (a - b)
             total = total + jnp.maximum(gap, 0.0)
         return total

@@ -42,6 +42,10 @@ def _warm_up(formats: list[str]) -> None:
 
 
 def main() -> None:
+    try:
+        os.nice(10)  # the fit's own threads come first; the worker has until the fit ends
+    except (AttributeError, OSError):
+        pass
     proto = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
     formats = [f for f in sys.argv[1:] if f in CAD_FORMATS]

@@ -23,8 +23,9 @@ RESTART_RULE = ("a search's result is doubtful when --instances auto would rejec
                 "rejections in a row), and the result of lower objective is kept")
 SIBLING_RULE = (f"once instances have been found, the first search again ranges each size (a free length whose "
                 f"declaration does not read the scan: a radius, a rise) over [min / {SIBLING_BAND:g}, max x "
-                f"{SIBLING_BAND:g}] of the instances' values, within its bounds: a scene repeats its objects' sizes; "
-                f"an object of another size keeps the first search's result, which has the lower objective. A "
+                f"{SIBLING_BAND:g}] of the instances' values, within its bounds (its polish ranges over the bounds): a "
+                f"scene repeats its objects' sizes; an object of another size keeps the first search's result, "
+                f"which has the lower objective. A "
                 f"search that found no more than chance would is searched for again only so")
 DUPLICATE_RULE = ("a candidate is the same object as an earlier instance when more of the points within its inlier "
                   "distance were that instance's inliers than are new; it is not reported, and its new inliers are "

@@ -21,6 +21,7 @@ from genfit.fit.final import final_polish
 from genfit.fit.polish import polish
 from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool, dist_fn as _dist  # noqa: F401  (INLIER_SIGMAS, SHELL: used by callers)
 from genfit.fit.search import anneal_search, distinct
+from genfit.fit.warm import warm_up
 from genfit.problem import FitProblem, ScanInfo
 from genfit.result import FitResult
 
@@ -77,9 +78,11 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             grid: CellGrid | None = None, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """One instance: DE with annealed sigma on a subsample, then polish of the best distinct members.
     grid: `points` bucketed (fit.grid), for the passes over all of them. bounds: (lo, hi) within
-    the problem's own, e.g. fit.auto.sibling_bounds."""
+    the problem's own for the global search alone (fit.auto.sibling_bounds); the polish ranges
+    over the problem's bounds, so a size the data want outside the narrowed range gets there."""
     obj = make_objective(problem, cfg.objective)
-    lo, hi = bounds if bounds is not None else problem.spec.bounds()
+    lo, hi = problem.spec.bounds()
+    slo, shi = bounds if bounds is not None else (lo, hi)
     integ = problem.spec.integrality()
     sigma_f = sigma_for_noise(eps)
     diag = ScanInfo.of(points).diag
@@ -107,6 +110,10 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         viol = batch_violation(problem.violation)
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     moves = IntegerMoves(problem, lo, hi, integ)
+    warm = None
+    if len(points) > cfg.subsample and not getattr(obj, "warmed", False):
+        obj.warmed = True  # a long search: the polish's programs compile meanwhile (fit.warm)
+        warm = warm_up(problem, obj, lo, hi, integ, len(sub), sigma_f, rho_sub)
 
     def improve(theta, s):  # the strata's and stages' champions: discrete moves (see anneal_search)
         if not moves.ok:
@@ -114,7 +121,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         x = _improve_integers(obj, moves, theta, sub, s * s, feasible, rho_sub)
         return x, float(obj.value(x, sub, s * s, rho_sub))
 
-    pop, en = anneal_search(obj, sub, lo, hi, integ, de_sched, rng, popsize=cfg.popsize,
+    pop, en = anneal_search(obj, sub, slo, shi, integ, de_sched, rng, popsize=cfg.popsize,
                             gens_per_stage=max(cfg.gens_per_stage, -(-cfg.min_generations // len(de_sched))),
                             on_stage=stage, feasible=feasible, rho=rho_sub,
                             strata_gens=cfg.gens_per_stage,
@@ -162,6 +169,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         best_v = float(obj.value(best, nr.points, sigma_f ** 2, rho_all)) + nr.n_far
     else:
         best_v = score(best, points, rho_all)
+    if warm is not None:
+        warm.stop()
     t2 = time.perf_counter()
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,

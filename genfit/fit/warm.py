@@ -1,0 +1,94 @@
+"""The polish's programs traced and compiled while the global search runs.
+
+In a fresh process every kernel costs its trace, lowering and (cached) compilation the first
+time it runs: 0.1-0.4 s each, ~2.3 s for the programs a column row's polish, last polish and
+standard errors need after the search (session 12, the demo). The search spends most of its time
+in XLA, which releases the GIL; a thread that calls those programs once on dummy points of the
+block sizes they will see (objective.blocks) does their tracing meanwhile, so the polish finds
+them ready. Calls are the same public calls the fit makes (same shapes, dtypes and Python
+scalars), so they fill the same caches; their values are thrown away.
+"""
+from __future__ import annotations
+
+import atexit
+import threading
+import weakref
+
+import numpy as np
+
+from genfit.fit.objective import BLOCKS, Objective, over_blocks
+from genfit.problem import FitProblem
+
+
+def _block_of(n: int) -> int:
+    return next((b for b in BLOCKS if b >= n), BLOCKS[-1])
+
+
+def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: float, rho: float):
+    from genfit.fit.uncertainty import INLIER, _moments
+    from genfit.jaxcfg import jnp
+    theta = (lo + hi) / 2
+    theta[integ] = np.round(theta[integ])
+    free = ~integ & (hi > lo)
+    big = np.zeros((BLOCKS[-1], 3))
+    for size in sorted({_block_of(n_sub), BLOCKS[-1]}):  # the harmonic polishes' subsample, the near sets
+        pts = big[:size]
+        yield lambda pts=pts: obj.value(theta, pts, s2, rho)
+        yield lambda pts=pts: obj.value_and_grad(theta, pts, s2, rho)
+    yield lambda: over_blocks(lambda q: problem.sqdistance(theta, q), big)
+    yield lambda: over_blocks(lambda q: problem.distance(theta, q), big)
+    if problem.area is not None:
+        yield lambda: problem.area(theta)
+    if free.any() and obj._curv is not None:
+        basis = np.eye(len(theta))[free]
+        yield lambda: obj.curvature(theta, big, s2, basis, rho)
+        th, jb, w = jnp.asarray(theta, float), jnp.asarray(basis), np.ones(len(big))
+        sigma = float(np.sqrt(s2))
+        yield lambda: _moments(problem.sqdistance)(th, big, w, jb, sigma ** 2, (INLIER * sigma) ** 2)
+    if problem.part_frames is not None and any("[" in lab for lab in problem.part_labels):
+        yield lambda: over_blocks(lambda q: problem.part_sqdistance(theta, q).T, big)
+
+
+class WarmUp:
+    """The thread of `warm_up`; `stop` lets its current call finish and ends it (before the fit
+    returns: a thread still compiling at interpreter exit crashes the process)."""
+
+    def __init__(self, calls):
+        self._calls, self._done = calls, threading.Event()
+        self.thread = threading.Thread(target=self._run, name="genfit-warm-up", daemon=True)
+        _LIVE.add(self)
+        self.thread.start()
+
+    def _run(self):
+        try:  # Linux: a thread's own niceness; the search's XLA threads come first
+            import os
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+        except (AttributeError, OSError):
+            pass
+        for call in self._calls:
+            if self._done.is_set():
+                break
+            try:
+                call()
+            except Exception:  # noqa: BLE001  the fit's own call will raise it where it matters
+                pass
+
+    def stop(self) -> None:
+        self._done.set()
+        self.thread.join()
+
+
+_LIVE: "weakref.WeakSet[WarmUp]" = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_all() -> None:  # a fit that raised did not stop its thread
+    for w in list(_LIVE):
+        w.stop()
+
+
+def warm_up(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, sigma: float,
+            rho: float) -> WarmUp:
+    """Run each of the polish's programs once in a thread (see module doc)."""
+    return WarmUp(_calls(problem, obj, np.array(lo, float), np.array(hi, float), np.asarray(integ, bool),
+                         n_sub, float(sigma) ** 2, float(rho)))
