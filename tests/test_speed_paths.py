@@ -77,3 +77,33 @@ def test_standard_errors_from_forward_passes_equal_the_explicit_jacobian():
     J = np.asarray(jax.jacfwd(pb.distance)(theta, pts[keep]))[:, ~integ]
     np.testing.assert_allclose(se[~integ], sandwich_errors(J, d[keep], sigma), rtol=1e-9)
     assert se[0] == 0 and np.all(se[1:] > 0) and np.all(se[1:] < 1e-3)
+
+
+def test_warm_up_compiles_what_the_polish_then_calls():
+    """fit.warm: after the warm-up thread, the polish's calls (other thetas, point sets of other
+    sizes, Python scalars as the fit passes them) find their programs compiled: no jitted kernel
+    gains a cache entry. stop() ends the thread."""
+    from genfit.fit.objective import BLOCKS
+    from genfit.fit.uncertainty import _moments, standard_errors
+    from genfit.fit.warm import warm_up
+    truth = dict(count=[4], first=[-3.0, 0.0], last=[3.0, 0.0], radius=[0.3], base=[0.0], height=[3.0])
+    pts = scan_of("stdlib:column_row", truth, 40000, 0.005, 0.1, 0)
+    pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[0.0], height=[3.0]))
+    obj = make_objective(pb)
+    lo, hi = pb.spec.bounds()
+    integ = pb.spec.integrality()
+    s = sigma_for_noise(0.005)
+    warm = warm_up(pb, obj, lo, hi, integ, 10000, s, 2.0)
+    warm.thread.join(timeout=120)
+    assert not warm.thread.is_alive()
+    warm.stop()
+    kernels = [obj._block, obj._block_grad, obj._curv[0], pb.sqdistance, pb.distance, _moments(pb.sqdistance)]
+    before = [k._cache_size() for k in kernels]
+    assert all(n >= 1 for n in before)
+    theta = np.array([4, -3.0, 0.0, 3.0, 0.0, 0.3])
+    basis = np.eye(6)[1:]
+    obj.value(theta, pts[:10000], s * s, 1.5)               # the harmonic polishes' subsample
+    obj.value_and_grad(theta, pts[:25000], s * s, 1.5)      # a stage's near set
+    obj.curvature(theta, pts[:BLOCKS[-1] + 100], s * s, basis, 1.5)
+    standard_errors(pb, theta, pts, s, integ, lo, hi)
+    assert [k._cache_size() for k in kernels] == before
