@@ -63,15 +63,18 @@ def test_removed_points_are_left_out():
 
 
 def test_culled_fit_equals_full_scan_fit():
-    """Above MIN_CULL_POINTS the fit's whole-cloud passes are culled; the answer is the same."""
+    """Above MIN_CULL_POINTS an extraction's whole-cloud passes are culled; the answer is the same.
+    A single instance is fitted without the grid (it would cost more than it saves)."""
     truth = dict(center=[0.2, -0.1, 0.3], radius=[0.4])
     pts = scan_of("stdlib:sphere", truth, 60000, 0.002, 0.2, 5)
-    a, _ = fit_points("stdlib:sphere", pts, noise=0.002)
     from genfit.cloud import Cloud
     from genfit.fit.run import FitConfig, fit
     pb = _problem("stdlib:sphere", pts)
-    b = fit(pb, Cloud(pts, "test", "", len(pts), 0), FitConfig(noise=0.002, cull=False))
+    a = fit(pb, Cloud(pts, "test", "", len(pts), 0), FitConfig(noise=0.002, instances=2))
+    b = fit(pb, Cloud(pts, "test", "", len(pts), 0), FitConfig(noise=0.002, instances=2, cull=False))
+    one = fit(pb, Cloud(pts, "test", "", len(pts), 0), FitConfig(noise=0.002))
     assert a.settings["grid_culling"]["cells"] > 0 and b.settings["grid_culling"] is None
+    assert one.settings["grid_culling"] is None
     pa, pb_ = a.instances[0].params, b.instances[0].params
     np.testing.assert_allclose(pa["center"], truth["center"], atol=3e-4)
     np.testing.assert_allclose(pa["center"], pb_["center"], atol=1e-6)

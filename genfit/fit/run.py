@@ -236,7 +236,10 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                          file=cloud.path)
     eps, eps_src = noise_level(points, cfg, rng)
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
-    pool = Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS)
+    # the grid pays for itself over an extraction's many passes; one instance makes ~4 (2M points:
+    # building it 0.4 s, a plane's fit 1.5 s with it and 1.17 s without, a row's 3.5 s either way)
+    pool = Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS
+                and cfg.instances != 1)
     instances, runs, stop, planes_out, duplicates, restarts = [], [], None, [], [], []
     for idx in range(n_max + MAX_DUPLICATES):
         if len(instances) >= n_max or len(duplicates) > MAX_DUPLICATES:
