@@ -206,7 +206,7 @@ def _unlevel(result, level) -> None:
 def _split_settings(programs, sets, bounds):
     """--set/--bound for several models: each goes to the models that declare the parameter; one
     that no model declares is an error."""
-    from genfit.compiler.lower import promoted_params
+    from genfit.compiler.spec import promoted_params
     names = [{p.name for p in pr.main.params} | {n for n, _ in promoted_params(pr)} for pr in programs]
     out = []
     for opts, flag in ((sets, "--set"), (bounds, "--bound")):
