@@ -168,6 +168,10 @@ class FitProblem:
     meta: dict[str, Any] = field(default_factory=dict)
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
+    def surface_area(self, theta) -> float:
+        """The active parts' surface area at theta (m^2; 0 without an area closure)."""
+        return float(self.area(theta)) if self.area is not None else 0.0
+
     def bounds(self, theta) -> list[dict]:
         """Per-part axis-aligned boxes of the active parts at theta (for grid culling)."""
         from genfit.compiler.bounds import part_boxes  # lazy: numpy only

@@ -48,7 +48,7 @@ def chance_inliers(problem: FitProblem, theta, points: np.ndarray, t: float) -> 
     the box's V^(2/3)). --instances auto keeps an instance only with at least 2x that plus 5
     Poisson standard deviations."""
     vol = box_volume(points)
-    area = float(problem.area(theta)) if problem.area is not None else 0.0
+    area = problem.surface_area(theta)
     if area <= 0:
         area = vol ** (2 / 3)
     return len(points) / vol * 2 * t * area

@@ -19,6 +19,7 @@ CLUTTER_MARGIN = 1.5  # ... and that density at least this many times the clutte
 CLUTTER_SHELL = (2.0, 6.0)  # where the clutter is counted: inlier distances from the model
 TRIM_ITERS = 40       # the trimming polish's L-BFGS iterations
 
+
 def final_polish(problem: FitProblem, obj: Objective, moves, theta, points: np.ndarray, psub: np.ndarray,
                  grid: CellGrid | None, sigma_f: float, rho_all: float, lo, hi, integ,
                  history: list) -> np.ndarray:
@@ -61,7 +62,7 @@ def around(problem: FitProblem, theta, points, grid: CellGrid | None,
         d = over_blocks(dist_fn(problem, theta), points)
         pts, d = points[d < reach], d[d < reach]
     keep = d < 6 * sigma_f
-    return pts[keep], d[keep], shell_density(d, _area(problem, theta), inner, outer)
+    return pts[keep], d[keep], shell_density(d, problem.surface_area(theta), inner, outer)
 
 
 def _trimmed(problem, obj, theta, near, n_near_in, psub, frac, sigma_f, rho, clutter, lo, hi, integ):
@@ -80,7 +81,7 @@ def _trimmed(problem, obj, theta, near, n_near_in, psub, frac, sigma_f, rho, clu
     (its inliers per m^2 over sqrt(pi) sigma, what a surface gains per m^3 of prior): an edge
     moves in while what lies beyond it is nearer the clutter's density than the surface's (on
     the stairs a factor ~45 from either). psub is a `frac` share of the points."""
-    area = _area(problem, theta)
+    area = problem.surface_area(theta)
     if area <= 0:
         return None
     s2, t = sigma_f ** 2, INLIER_SIGMAS * sigma_f
@@ -90,18 +91,13 @@ def _trimmed(problem, obj, theta, near, n_near_in, psub, frac, sigma_f, rho, clu
         return None
     strong_rho = math.sqrt(frac * clutter * n_in / (area * math.sqrt(math.pi) * sigma_f))
     strong, _ = polish(obj, theta, sub, s2, lo, hi, integ, maxiter=TRIM_ITERS, rho=max(strong_rho, frac * rho))
-    if not area - _area(problem, strong) > 1e-3 * area:
+    if not area - problem.surface_area(strong) > 1e-3 * area:
         return None  # nothing to trim: the plain polish follows
     relaxed, _ = polish(obj, strong, near, s2, lo, hi, integ, maxiter=TRIM_ITERS, rho=rho)
     relaxed, _ = newton(obj, relaxed, near, s2, lo, hi, integ, rho=rho)
-    gave_up = area - _area(problem, relaxed)
+    gave_up = area - problem.surface_area(relaxed)
     if gave_up <= 0:
         return None
     e = clutter * 2 * t * gave_up
     lost = n_near_in - int(np.count_nonzero(over_blocks(dist_fn(problem, relaxed), near) < t))
     return (relaxed, gave_up) if lost <= 2 * e + 5 * math.sqrt(e) else None
-
-
-def _area(problem: FitProblem, theta) -> float:
-    return float(problem.area(theta)) if problem.area is not None else 0.0
-

@@ -83,6 +83,7 @@ class Objective:
     _block_grad: Callable  # its gradient in theta
     _batch: Callable
     _curv: tuple | None = None   # (points' part, prior's part), see _curvature
+    warmed: bool = False         # its polish programs compiled ahead (fit.warm)
 
     def _shares(self, f, theta, points, s2, rho):
         """f over the blocks of points; the terms of theta alone are counted with the first."""
@@ -142,12 +143,17 @@ def batch_violation(violation):
 BLOCKS = (2048, 4096, 8192, 16384, 32768)  # the sizes `blocks` cuts point sets into
 
 
+def block_size(n: int) -> int:
+    """The BLOCKS size `blocks` cuts n points into: the smallest that holds them, else the largest."""
+    return next((b for b in BLOCKS if b >= n), BLOCKS[-1])
+
+
 def blocks(points: np.ndarray):
     """(points, weights) blocks of one of the BLOCKS sizes (the smallest that holds them all, else
     the largest), padded by repeating the first point with weight 0, so that sums over changing
     point sets run on at most len(BLOCKS) compiled programs per kernel."""
     n = len(points)
-    size = next((b for b in BLOCKS if b >= n), BLOCKS[-1])
+    size = block_size(n)
     for i in range(0, max(n, 1), size):
         yield _pad_to(points[i:i + size], size)
 

@@ -19,7 +19,7 @@ from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTA
 from genfit.fit.moves import IntegerMoves
 from genfit.fit.final import final_polish
 from genfit.fit.polish import polish
-from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool, dist_fn as _dist  # noqa: F401  (INLIER_SIGMAS, SHELL: used by callers)
+from genfit.fit.pool import INLIER_SIGMAS, Pool, dist_fn as _dist
 from genfit.fit.search import anneal_search, distinct
 from genfit.fit.warm import warm_up
 from genfit.problem import FitProblem, ScanInfo
@@ -111,7 +111,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     moves = IntegerMoves(problem, lo, hi, integ)
     warm = None
-    if len(points) > cfg.subsample and not getattr(obj, "warmed", False):
+    if len(points) > cfg.subsample and not obj.warmed:
         obj.warmed = True  # a long search: the polish's programs compile meanwhile (fit.warm)
         warm = warm_up(problem, obj, lo, hi, integ, len(sub), sigma_f, rho_sub)
 

@@ -16,12 +16,8 @@ import weakref
 
 import numpy as np
 
-from genfit.fit.objective import BLOCKS, Objective, over_blocks
+from genfit.fit.objective import BLOCKS, Objective, block_size, over_blocks
 from genfit.problem import FitProblem
-
-
-def _block_of(n: int) -> int:
-    return next((b for b in BLOCKS if b >= n), BLOCKS[-1])
 
 
 def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: float, rho: float):
@@ -31,7 +27,7 @@ def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: f
     theta[integ] = np.round(theta[integ])
     free = ~integ & (hi > lo)
     big = np.zeros((BLOCKS[-1], 3))
-    for size in sorted({_block_of(n_sub), BLOCKS[-1]}):  # the harmonic polishes' subsample, the near sets
+    for size in sorted({block_size(n_sub), BLOCKS[-1]}):  # the harmonic polishes' subsample, the near sets
         pts = big[:size]
         yield lambda pts=pts: obj.value(theta, pts, s2, rho)
         yield lambda pts=pts: obj.value_and_grad(theta, pts, s2, rho)
