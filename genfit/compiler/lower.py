@@ -1,6 +1,7 @@
 """Checked model IR + scan + command-line settings -> FitProblem (ParamSpec and JAX closures)."""
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -159,6 +160,11 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
     def sample(theta, n: int, rng):
         return sample_parts(parts(theta), n, rng, plane_size)
 
+    @functools.cache
+    def native_kernel():
+        from genfit.compiler import native
+        return native.build(lambda theta: ev_fast.model_parts(values(theta)), area, violation, origin, spec.dim)
+
     mid = np.zeros(spec.dim)
     if spec.dim:
         lo, hi = spec.bounds()
@@ -173,7 +179,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         sqdistance=jax.jit(sqdistance), distance=jax.jit(distance), parts=parts, sample=sample,
         part_sqdistance=jax.jit(part_sq), part_labels=labels, violation=jax.jit(violation),
         part_frames=jax.jit(part_frames), area=jax.jit(area), template=template,
-        feet=jax.jit(feet), sqdistance_warm=sqdistance_warm,
+        feet=jax.jit(feet), sqdistance_warm=sqdistance_warm, native=native_kernel,
         meta={"freeform": any(has_feet(q.kind) for q in at_mid), "doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
               "plane_size": plane_size,
               "meta": {m.key: _meta_value(ev, m) for m in program.main.meta}},

@@ -84,6 +84,7 @@ class Objective:
     _batch: Callable
     _curv: tuple | None = None   # (points' part, prior's part), see _curvature
     warmed: bool = False         # its polish programs compiled ahead (fit.warm)
+    native: Callable | None = None  # () -> compiler.native.Native or None, for `values(single=True)`
 
     def _shares(self, f, theta, points, s2, rho):
         """f over the blocks of points; the terms of theta alone are counted with the first."""
@@ -110,6 +111,10 @@ class Objective:
         thetas = np.asarray(thetas, float)
         if len(thetas) == 0:
             return np.zeros(0)
+        nat = self.native() if single and self.native is not None else None
+        out = nat.values(thetas, points, s2, rho) if nat is not None else None
+        if out is not None:
+            return out
         p, w = pad_points(points)
         m = BATCH * -(-len(thetas) // BATCH)
         batch = np.concatenate([thetas, np.repeat(thetas[:1], m - len(thetas), axis=0)])
@@ -218,11 +223,12 @@ def make_objective(problem: FitProblem, kind: str = "robust") -> Objective:
     longer grow into empty space to collect stray points (paper 1: "a taller column always
     collects more points"), while a real surface, far denser than the scan's mean, is unaffected.
     """
-    return _objective(problem.sqdistance, problem.violation, problem.area, problem.spec.dim, kind)
+    return _objective(problem.sqdistance, problem.violation, problem.area, problem.spec.dim, kind,
+                      problem.native if kind == "robust" else None)
 
 
 @functools.lru_cache(maxsize=32)
-def _objective(sq, violation, area_fn, dim: int, kind: str) -> Objective:
+def _objective(sq, violation, area_fn, dim: int, kind: str, native=None) -> Objective:
     """make_objective's jitted functions, built once per problem's closures: a fresh jax.jit per
     fit re-traced and re-lowered every kernel for each instance and seed (~0.5-1 s a fit at 2M
     points, even with XLA's disk cache hit)."""
@@ -251,7 +257,7 @@ def _objective(sq, violation, area_fn, dim: int, kind: str) -> Objective:
     d = jax.jacfwd if dim <= FORWARD_MODE_MAX_DIM else jax.grad
     batch = jax.jit(lambda thetas, *a: chunked_map(lambda t: f(t, *a), thetas))
     curv = _curvature(sq, viol, area) if kind == "robust" else None
-    return Objective(kind, jax.jit(block), jax.jit(d(block)), batch, curv)
+    return Objective(kind, jax.jit(block), jax.jit(d(block)), batch, curv, native=native)
 
 
 def _curvature(sq, viol, area):

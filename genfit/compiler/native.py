@@ -1,0 +1,344 @@
+"""Native population kernels: the global search's objective as one numba function per part
+structure, generated from the model's parts and cached on disk.
+
+A DE generation scores ~100 candidates on the search's subsample. On XLA CPU that is a loop of
+vmapped chunks (fit.objective.chunked_map) whose every operation materialises an array; here one
+loop per candidate runs over the points with every part's distance, the minimum and the robust
+sum fused in registers, in float32. The parts' frames and parameters come from the compiler's
+own evaluation (JAX, vmapped over the candidates: a small table, one row per candidate), so the
+model language is not re-implemented: only the primitives' distances are (compiler.sdf's, as
+scalar code).
+
+The kernel is generated from the *structure* (the parts' kinds, which are translational loops,
+which are always active); its source goes to $GENFIT_CACHE_DIR/native (default
+~/.cache/genfit/native) under a hash of the structure and the generator's version, and numba
+caches its machine code beside it: a structure fitted once loads in milliseconds the next time
+(a fresh compile takes ~1-2 s). GENFIT_NO_CACHE=1 (`--no-cache`) compiles in a temporary folder;
+GENFIT_NATIVE=0 keeps the search on XLA. Models with parts this file does not know (B-spline
+patches, meshes) stay on XLA.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import sys
+import tempfile
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from genfit.compiler.evaluate import PartArray
+from genfit.compiler.sdf import LAYOUT
+from genfit.jaxcfg import jax, jnp
+
+VERSION = 1  # of the generated code: part of the cache key
+KINDS = ("plane", "rectangle", "disc", "box", "cylinder", "cone", "sphere", "torus")
+_REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, from its packed parameters
+    "disc": lambda p: p[0], "cylinder": lambda p: p[0], "cone": lambda p: jnp.maximum(p[0], p[1]),
+    "sphere": lambda p: p[0], "torus": lambda p: p[0] + p[1],
+}
+THREADS = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 8))
+_POOL: list = []  # the threads that score the other shares of a generation (the caller scores the first)
+
+
+def _pool() -> ThreadPoolExecutor:
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(THREADS - 1, thread_name_prefix="genfit-native"))
+    return _POOL[0]
+
+
+@dataclass(frozen=True)
+class Slot:
+    """One part's place in a candidate's row of the table."""
+
+    kind: str
+    array: bool    # a translational loop (evaluate.PartArray): nearest-instance lookup
+    always: bool   # active whatever theta (no mask column is read)
+    offset: int
+
+    @property
+    def width(self) -> int:
+        return 9 + 3 + (6 if self.array else 0) + len(LAYOUT[self.kind]) + 1
+
+
+def enabled() -> bool:
+    return os.environ.get("GENFIT_NATIVE", "1") not in ("0", "false", "no")
+
+
+class Native:
+    """values(thetas, points, s2, rho) of the robust objective, as Objective.values(single=True).
+
+    table: thetas (S, dim) float64, s2, rho, n -> ((S, L) float32 part table, (S,) float64 terms
+    of theta alone: the area prior and the `require` penalty, as fit.objective's block)."""
+
+    def __init__(self, slots: tuple[Slot, ...], table, source: str):
+        self.slots, self._table, self.source = slots, table, source
+        self._kernel = None
+        self.failed: str | None = None  # why the kernel could not be built (the search stays on XLA)
+        self._lock = threading.Lock()
+        self._pts: tuple = (None, None)
+
+    def kernel(self):
+        """The compiled kernel, or None where numba is missing or failed on this source."""
+        with self._lock:
+            if self._kernel is None and self.failed is None:
+                try:
+                    self._kernel = _load(self.source)
+                except Exception as e:  # noqa: BLE001  a kernel that cannot build must not stop a fit
+                    self.failed = f"{type(e).__name__}: {e}"
+            return self._kernel
+
+    def _soa(self, points):
+        """The points as float32 x, y, z columns, converted once per point set (the search's
+        subsample is scored ~300 times)."""
+        ref, soa = self._pts
+        if ref is not points:
+            p = np.asarray(points, np.float32)
+            soa = tuple(np.ascontiguousarray(p[:, k]) for k in range(3))
+            self._pts = (points, soa)
+        return soa
+
+    def values(self, thetas, points, s2, rho=0.0) -> np.ndarray | None:
+        """The objective of each row of thetas (float64 out, float32 inside), or None where the
+        kernel is not available."""
+        thetas = np.asarray(thetas, float)
+        kern = self.kernel()
+        if kern is None:
+            return None
+        if len(thetas) == 0:
+            return np.zeros(0)
+        tab, extra = self._table(thetas, float(s2), float(rho), float(len(points)))
+        tab = np.ascontiguousarray(np.asarray(tab, np.float32))
+        px, py, pz = self._soa(points)
+        out = np.zeros(len(thetas))
+        inv = np.float32(1.0 / float(s2))
+        S = len(thetas)
+        if THREADS == 1 or S < 2 * THREADS:
+            kern(tab, 0, S, px, py, pz, inv, out)
+        else:  # contiguous shares of the candidates, the first scored here
+            cuts = np.linspace(0, S, THREADS + 1).astype(int)
+            rest = [_pool().submit(kern, tab, int(a), int(b), px, py, pz, inv, out)
+                    for a, b in zip(cuts[1:-1], cuts[2:])]
+            kern(tab, 0, int(cuts[1]), px, py, pz, inv, out)
+            for f in rest:
+                f.result()
+        return out + np.asarray(extra, float)
+
+
+def build(fast_parts, area, violation, origin, dim: int) -> Native | None:
+    """The Native of a problem, or None where its parts are not all native kinds.
+    fast_parts: theta -> the evaluator's parts with translational loops as PartArrays (traceable);
+    area, violation: theta -> scalars (traceable); origin: the points' origin in the cloud's frame."""
+    if not enabled() or importlib.util.find_spec("numba") is None:
+        return None
+    slots: list[Slot] = []
+
+    def row(theta):
+        parts = fast_parts(theta)
+        slots.clear()
+        cols, off = [], 0
+        for q in parts:
+            kind = q.kind
+            if kind not in KINDS:
+                raise _Unsupported(kind)
+            arr = isinstance(q, PartArray)
+            s = Slot(kind, arr, q.mask is True, off)
+            slots.append(s)
+            off += s.width
+            cols += [jnp.reshape(jnp.asarray(q.R, float), (9,)),
+                     jnp.reshape(jnp.asarray(q.t0 if arr else q.t, float) - origin, (3,))]
+            if arr:
+                dt = jnp.asarray(q.dt, float)
+                cols += [dt, jnp.reshape(jnp.asarray(q.start, float), (1,)),
+                         jnp.reshape(jnp.asarray(q.stop, float), (1,)), jnp.reshape(_nearest_only(q), (1,))]
+            cols += [jnp.reshape(jnp.asarray(q.p, float), (len(LAYOUT[kind]),)),
+                     jnp.reshape(jnp.asarray(1.0 if q.mask is True else q.mask, float), (1,))]
+        return jnp.concatenate(cols) if cols else jnp.zeros(0)
+
+    origin = jnp.asarray(np.asarray(origin, float))
+    try:
+        jax.eval_shape(row, jax.ShapeDtypeStruct((dim,), jnp.float64))
+    except _Unsupported:
+        return None
+    structure = tuple(slots)
+    if not structure:
+        return None
+
+    def table(thetas, s2, rho, n):
+        def one(theta):
+            v = violation(theta)
+            prior = rho * np.sqrt(math.pi) * jnp.sqrt(s2) * area(theta)
+            return row(theta), prior + jnp.where(v > 0, n * (1 + v), 0.0)
+        return jax.vmap(one)(thetas)
+    return Native(structure, jax.jit(table), source(structure))
+
+
+class _Unsupported(Exception):
+    pass
+
+
+def _nearest_only(q: PartArray):
+    """1 where the nearest instance alone gives the row's distance: a surface of revolution whose
+    axis is perpendicular to the row (a sphere: any) and whose radius is at most half the
+    spacing; else the kernel also evaluates both neighbours."""
+    if q.kind not in _REVOLVED_EXTENT:
+        return jnp.asarray(0.0)
+    dt = jnp.asarray(q.dt, float)
+    spacing = jnp.sqrt(jnp.sum(dt * dt))
+    ext = _REVOLVED_EXTENT[q.kind](jnp.asarray(q.p, float))
+    ok = ext <= spacing / 2
+    if q.kind != "sphere":
+        axis = jnp.asarray(q.R, float)[:, 2]
+        ok = jnp.logical_and(ok, jnp.abs(jnp.dot(axis, dt)) <= 1e-6 * spacing)
+    return jnp.where(ok, 1.0, 0.0)
+
+
+# --- code generation -------------------------------------------------------------------------
+
+def _dist(kind: str, v: str, p: list[str]) -> list[str]:
+    """Scalar code setting `{v}` to the squared distance of local point (lx, ly, lz) to a part of
+    `kind` whose packed parameters are the variables p (compiler.sdf's kernels)."""
+    if kind == "plane":
+        return [f"{v} = lz * lz"]
+    if kind == "rectangle":
+        return [f"ex = max(abs(lx) - {p[0]} * F(0.5), F(0.0))", f"ey = max(abs(ly) - {p[1]} * F(0.5), F(0.0))",
+                f"{v} = ex * ex + ey * ey + lz * lz"]
+    if kind == "disc":
+        return ["rr = np.sqrt(max(lx * lx + ly * ly, EPS))", f"ex = max(rr - {p[0]}, F(0.0))",
+                f"{v} = ex * ex + lz * lz"]
+    if kind == "box":
+        return [f"ex = abs(lx) - {p[0]} * F(0.5)", f"ey = abs(ly) - {p[1]} * F(0.5)",
+                f"ez = abs(lz) - {p[2]} * F(0.5)",
+                "mx = max(ex, F(0.0))", "my = max(ey, F(0.0))", "mz = max(ez, F(0.0))",
+                "mi = min(max(ex, max(ey, ez)), F(0.0))",
+                f"{v} = mx * mx + my * my + mz * mz + mi * mi"]
+    if kind in ("cylinder", "cone"):
+        r0, r1, h, caps = (p[0], p[0], p[1], p[2]) if kind == "cylinder" else p
+        return ["rr = np.sqrt(max(lx * lx + ly * ly, EPS))",
+                f"dr = {r1} - {r0}",
+                f"tt = min(max(((rr - {r0}) * dr + lz * {h}) / max(dr * dr + {h} * {h}, EPS), F(0.0)), F(1.0))",
+                f"ex = rr - {r0} - tt * dr", f"ez = lz - tt * {h}",
+                f"{v} = ex * ex + ez * ez",
+                f"if {caps} > F(0.5):",
+                f"    eb = max(rr - {r0}, F(0.0))", f"    et = max(rr - {r1}, F(0.0))",
+                f"    {v} = min({v}, min(eb * eb + lz * lz, et * et + (lz - {h}) * (lz - {h})))"]
+    if kind == "sphere":
+        return [f"ex = np.sqrt(max(lx * lx + ly * ly + lz * lz, EPS)) - {p[0]}", f"{v} = ex * ex"]
+    if kind == "torus":
+        return ["rr = np.sqrt(max(lx * lx + ly * ly, EPS)) - " + p[0],
+                f"ex = np.sqrt(max(rr * rr + lz * lz, EPS)) - {p[1]}", f"{v} = ex * ex"]
+    raise KeyError(kind)
+
+
+def _local(j: int, base: str) -> list[str]:
+    """lx, ly, lz = (q - t) R for part j, with q - t given as the variables {base}x, y, z."""
+    return [f"l{a} = {base}x * R{j}_0{k} + {base}y * R{j}_1{k} + {base}z * R{j}_2{k}"
+            for k, a in enumerate("xyz")]
+
+
+_EXP = """
+@njit(fastmath=True, inline='always', cache=True)
+def _exp(x):
+    # exp(x) for x <= 0 in float32 as exp(x/16)^16, a degree-6 Taylor polynomial on [-1, 0]:
+    # arithmetic only, so the point loop vectorises (libm's exp does not); absolute error below
+    # 1e-6 on [-16, 0], and 0 below -16 (exp(-16) = 1.1e-7)
+    y = max(x, F(-16.0)) * F(0.0625)
+    p = F(1.0) + y * (F(1.0) + y * (F(0.5) + y * (F(1.0 / 6) + y * (F(1.0 / 24) + y * (F(1.0 / 120) + y * F(1.0 / 720))))))
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    return p if x > F(-16.0) else F(0.0)
+
+"""
+
+
+def source(slots: tuple[Slot, ...]) -> str:
+    head = [f"# generated by genfit.compiler.native v{VERSION}: {[(s.kind, s.array, s.always) for s in slots]}",
+            "import math", "import numpy as np", "from numba import njit", "F = np.float32",
+            "EPS = np.float32(1e-24)", "FAR = np.float32(1e12)", "", _EXP,
+            "@njit(nogil=True, fastmath=True, cache=True, error_model='numpy')",
+            "def kernel(tab, c0, c1, px, py, pz, inv, out):",
+            "    n = px.shape[0]",
+            "    for c in range(c0, c1):"]
+    pre, body = [], []
+    for j, s in enumerate(slots):
+        o = s.offset
+        pre += [f"R{j}_{a}{b} = tab[c, {o + 3 * a + b}]" for a in range(3) for b in range(3)]
+        pre += [f"T{j}{a} = tab[c, {o + 9 + k}]" for k, a in enumerate("xyz")]
+        o += 12
+        if s.array:
+            pre += [f"D{j}{a} = tab[c, {o + k}]" for k, a in enumerate("xyz")]
+            pre += [f"S{j} = tab[c, {o + 3}]", f"L{j} = tab[c, {o + 4}] - F(1.0)", f"N{j} = tab[c, {o + 5}] > F(0.5)",
+                    f"DD{j} = F(1.0) / max(D{j}x * D{j}x + D{j}y * D{j}y + D{j}z * D{j}z, EPS)"]
+            o += 6
+        ps = [f"P{j}_{k}" for k in range(len(LAYOUT[s.kind]))]
+        pre += [f"{v} = tab[c, {o + k}]" for k, v in enumerate(ps)]
+        o += len(ps)
+        act = "True" if s.always else f"tab[c, {o}] > F(0.5)"
+        if s.array:
+            act = f"({act}) and L{j} >= S{j}"
+        pre.append(f"A{j} = {act}")
+        if s.array:
+            inner = [f"qx = x - T{j}x", f"qy = y - T{j}y", f"qz = z - T{j}z",
+                     f"k = np.floor((qx * D{j}x + qy * D{j}y + qz * D{j}z) * DD{j} + F(0.5))",
+                     f"k = min(max(k, S{j}), L{j})"]
+
+            def instance(idx):
+                return [f"bx = qx - {idx} * D{j}x", f"by = qy - {idx} * D{j}y", f"bz = qz - {idx} * D{j}z"] + \
+                    _local(j, "b") + _dist(s.kind, "dj", ps) + [f"d2 = min(d2, dj if A{j} else FAR)"]
+            inner += instance("k")
+            inner += [f"if not N{j}:"] + ["    " + ln for ln in
+                                          [f"kk = max(k - F(1.0), S{j})"] + instance("kk") +
+                                          [f"kk = min(k + F(1.0), L{j})"] + instance("kk")]
+        else:
+            inner = [f"bx = x - T{j}x", f"by = y - T{j}y", f"bz = z - T{j}z"]
+            inner += _local(j, "b") + _dist(s.kind, "dj", ps) + [f"d2 = min(d2, dj if A{j} else FAR)"]
+        body += inner
+    loop = ["acc = F(0.0)", "for i0 in range(n):", "    x = px[i0]", "    y = py[i0]", "    z = pz[i0]",
+            "    d2 = FAR"] + ["    " + ln for ln in body] + \
+           ["    acc += F(1.0) - _exp(-d2 * inv)", "out[c] = acc"]
+    return "\n".join(head + ["        " + ln for ln in pre + loop]) + "\n"
+
+
+def _cache_dir() -> Path | None:
+    if os.environ.get("GENFIT_NO_CACHE", "") in ("1", "true", "yes"):
+        return None
+    root = os.environ.get("GENFIT_CACHE_DIR")
+    d = (Path(root) / "native") if root else Path.home() / ".cache" / "genfit" / "native"
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+    except OSError:
+        return None
+
+
+_LOADED: dict[str, object] = {}
+
+
+def _load(src: str):
+    """The compiled kernel of a generated source: imported from the cache folder (numba's own
+    cache of its machine code lies in __pycache__ beside it)."""
+    key = hashlib.sha256(src.encode()).hexdigest()[:20]
+    if key in _LOADED:
+        return _LOADED[key]
+    d = _cache_dir()
+    if d is None:
+        d = Path(tempfile.mkdtemp(prefix="genfit-native-"))
+        src = src.replace("cache=True", "cache=False")
+    path = d / f"k_{key}.py"
+    if not path.exists() or path.read_text() != src:
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(src)
+        os.replace(tmp, path)  # atomic: another process may be importing it
+    spec = importlib.util.spec_from_file_location(f"genfit_native_{key}", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # numba's cache resolves the function's module by name
+    spec.loader.exec_module(mod)
+    _LOADED[key] = mod.kernel
+    return mod.kernel
