@@ -50,6 +50,7 @@ from genfit.cloud import Cloud  # noqa: E402
 from genfit.compiler.lower import compile_problem  # noqa: E402
 from genfit.fit.grid import CellGrid  # noqa: E402
 from genfit.fit.objective import make_objective  # noqa: E402
+from genfit.fit.pool import dist_fn  # noqa: E402
 from genfit.fit.run import FitConfig, fit  # noqa: E402
 from genfit.jaxcfg import jnp  # noqa: E402
 from genfit.load import load_model  # noqa: E402
@@ -84,6 +85,10 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
     near = pts[np.asarray(pb.sqdistance(theta, pts)) < (5 * SIGMA) ** 2]
     Pn, wn = jnp.asarray(near), jnp.ones(len(near))
     culled = median_time(lambda: float(obj.kernel_value(theta, Pn, s2, wn)) + (len(pts) - len(near)), repeat)
+    # the native kernels (compiler.native, float64 as the polish runs them), what `value` calls
+    nat_full = median_time(lambda: obj.value(theta, pts, s2), repeat) if pb.native() else float("nan")
+    nat_near = median_time(lambda: obj.value(theta, near, s2) + (len(pts) - len(near)), repeat) \
+        if pb.native() else float("nan")
     ref = median_time(lambda: _numpy_row(pts, a, b, s2), repeat)
     v_full = float(obj.kernel_value(theta, P, s2, w))
     t0 = time.perf_counter()
@@ -92,6 +97,8 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
     grid_eval = median_time(lambda: _culled(grid, pb, obj, theta, s2), repeat)
     v_grid = _culled(grid, pb, obj, theta, s2)
     return {"genfit_full_ms": full * 1e3, "genfit_near_ms": culled * 1e3, "near_points": len(near),
+            "native_full_ms": nat_full * 1e3, "native_near_ms": nat_near * 1e3,
+            "native_vs_full_rel": abs(obj.value(theta, pts, s2) - v_full) / v_full,
             "genfit_grid_ms": grid_eval * 1e3, "grid_build_s": build, "grid_cells": grid.n_cells,
             "grid_cell_m": grid.h, "numpy_ms": ref * 1e3, "ratio_numpy_full": ref / full,
             "ratio_numpy_near": ref / culled, "ratio_full_grid": full / grid_eval,
@@ -100,7 +107,7 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
 
 def _culled(grid: CellGrid, pb, obj, theta, s2) -> float:
     """One grid-culled evaluation (fit.grid): cells, then their points; beyond 6 sigma count 1."""
-    nr = grid.near(lambda q: pb.distance(theta, q), 6 * np.sqrt(s2))
+    nr = grid.near(dist_fn(pb, theta), 6 * np.sqrt(s2))
     return float(obj.value(theta, nr.points, s2)) + nr.n_far
 
 
@@ -325,13 +332,16 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3), seeds_at_max=ran
         if n == 1_000_000:
             scene = {"genfit": genfit_scene(pts), "cgal": cgal_scene(pts)}
             column = one_column(pts)
-    print(f"{'points':>9} {'full ms':>8} {'grid ms':>8} {'near ms':>8} {'numpy ms':>9} {'full/grid':>9} "
-          f"{'numpy/full':>10} {'near pts':>9} {'cells':>7} {'build s':>7} {'grid rel':>8}")
+    print("one evaluation at the solution (ms): XLA over every point / the near points; native (float64)"
+          " over every point / the near points; grid-culled (native distances and sum); numpy")
+    print(f"{'points':>9} {'xla full':>8} {'xla near':>8} {'nat full':>8} {'nat near':>8} {'grid':>8} "
+          f"{'numpy':>9} {'numpy/nat':>9} {'near pts':>9} {'cells':>7} {'build s':>7} {'grid rel':>8} {'nat rel':>8}")
     for r in rows:
         o = r["objective"]
-        print(f"{r['points']:>9} {o['genfit_full_ms']:>8.2f} {o['genfit_grid_ms']:>8.2f} {o['genfit_near_ms']:>8.2f} "
-              f"{o['numpy_ms']:>9.1f} {o['ratio_full_grid']:>9.2f} {o['ratio_numpy_full']:>10.1f} "
-              f"{o['near_points']:>9} {o['grid_cells']:>7} {o['grid_build_s']:>7.2f} {o['grid_vs_full_rel']:>8.1e}")
+        print(f"{r['points']:>9} {o['genfit_full_ms']:>8.2f} {o['genfit_near_ms']:>8.2f} {o['native_full_ms']:>8.2f} "
+              f"{o['native_near_ms']:>8.3f} {o['genfit_grid_ms']:>8.2f} {o['numpy_ms']:>9.1f} "
+              f"{o['numpy_ms'] / o['native_full_ms']:>9.1f} {o['near_points']:>9} {o['grid_cells']:>7} "
+              f"{o['grid_build_s']:>7.2f} {o['grid_vs_full_rel']:>8.1e} {o['native_vs_full_rel']:>8.1e}")
     g = grown
     print(f"\ngrowth at {max(sizes)} points, one row -> four rows at equal density "
           f"({g['one_row']['points']} -> {g['four_rows']['points']} points): full scan "

@@ -10,7 +10,7 @@ from conftest import scan_of
 
 from genfit.compiler import native
 from genfit.compiler.lower import compile_problem
-from genfit.fit.objective import make_objective
+from genfit.fit.objective import make_objective, sqdistances
 from genfit.load import load_model
 from genfit.problem import ScanInfo
 
@@ -53,11 +53,26 @@ def test_native_values_equal_the_xla_objective(model):
     th = lo + rng.random((40, len(lo))) * (hi - lo)   # integers rounded by the model, as in the search
     if truth is not None:  # and candidates near the truth, where the points are
         th[:8] = np.clip(_theta_of(pb, {**truth, **sets}) + rng.normal(0, 0.02, (8, len(lo))), lo, hi)
+    def xla(f):  # f with the objective on XLA alone
+        obj.native = None
+        try:
+            return f()
+        finally:
+            obj.native = pb.native
     for sigma in (0.5, 0.02):
         got = obj.values(th, rel, sigma ** 2, 3.0, single=True)
-        want = np.array([obj.value(t, rel, sigma ** 2, 3.0) for t in th])
+        want = xla(lambda: np.array([obj.value(t, rel, sigma ** 2, 3.0) for t in th]))
         np.testing.assert_allclose(got, want, rtol=2e-5, atol=2e-3)
         assert np.ptp(want) > 1.0  # the candidates differ: the comparison can fail
+        f64 = np.array([obj.value(t, rel, sigma ** 2, 3.0) for t in th[:8]])  # the native float64 kernel
+        np.testing.assert_allclose(f64, want[:8], rtol=1e-12)
+        v, g = obj.value_and_grad(th[0], rel, sigma ** 2, 3.0)               # central differences
+        v0, g0 = xla(lambda: obj.value_and_grad(th[0], rel, sigma ** 2, 3.0))
+        assert abs(v - v0) <= 1e-12 * abs(v0)
+        np.testing.assert_allclose(g, g0, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(g0).max()))
+    for t in th[:4]:  # the native distances (pool.dist_fn, the grid, the near sets)
+        d2 = sqdistances(pb, t, rel)
+        np.testing.assert_allclose(d2, np.asarray(pb.sqdistance(t, rel)), rtol=1e-10, atol=1e-18)
 
 
 def _theta_of(pb, values: dict) -> np.ndarray:

@@ -97,9 +97,13 @@ def test_warm_up_compiles_what_the_polish_then_calls():
     warm.thread.join(timeout=120)
     assert not warm.thread.is_alive()
     warm.stop()
-    kernels = [obj._block, obj._block_grad, obj._curv[0], pb.sqdistance, pb.distance, _moments(pb.sqdistance)]
+    nat = pb.native()  # with native kernels (compiler.native) value and gradient do not run on XLA
+    kernels = ([] if nat is not None else [obj._block, obj._block_grad, pb.sqdistance, pb.distance]) + \
+        [obj._curv[0], _moments(pb.sqdistance)]
     before = [k._cache_size() for k in kernels]
     assert all(n >= 1 for n in before)
+    # the warm-up loaded the float64 kernels: sums and distances
+    assert nat is None or all(nat._kernels.get((True, dist)) is not None for dist in (False, True))
     theta = np.array([4, -3.0, 0.0, 3.0, 0.0, 0.3])
     basis = np.eye(6)[1:]
     obj.value(theta, pts[:10000], s * s, 1.5)               # the harmonic polishes' subsample

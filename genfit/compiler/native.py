@@ -36,7 +36,7 @@ from genfit.compiler.evaluate import PartArray
 from genfit.compiler.sdf import LAYOUT
 from genfit.jaxcfg import jax, jnp
 
-VERSION = 1  # of the generated code: part of the cache key
+VERSION = 6  # of the generated code: part of the cache key
 KINDS = ("plane", "rectangle", "disc", "box", "cylinder", "cone", "sphere", "torus")
 _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, from its packed parameters
     "disc": lambda p: p[0], "cylinder": lambda p: p[0], "cone": lambda p: jnp.maximum(p[0], p[1]),
@@ -78,56 +78,99 @@ class Native:
 
     def __init__(self, slots: tuple[Slot, ...], table, source: str):
         self.slots, self._table, self.source = slots, table, source
-        self._kernel = None
-        self.failed: str | None = None  # why the kernel could not be built (the search stays on XLA)
+        self._kernels: dict[tuple, object] = {}
+        self.failed: str | None = None  # why a kernel could not be built (the fit stays on XLA)
         self._lock = threading.Lock()
-        self._pts: tuple = (None, None)
+        self._pts: dict[bool, tuple] = {}
 
-    def kernel(self):
-        """The compiled kernel, or None where numba is missing or failed on this source."""
+    def kernel(self, double: bool = False, dist: bool = False):
+        """The compiled kernel (float64 or float32; robust sums or, dist, squared distances), or
+        None where numba failed on its source."""
+        key = (double, dist)
         with self._lock:
-            if self._kernel is None and self.failed is None:
+            if key not in self._kernels and self.failed is None:
                 try:
-                    self._kernel = _load(self.source)
+                    self._kernels[key] = _load(source(self.slots, double, dist))
                 except Exception as e:  # noqa: BLE001  a kernel that cannot build must not stop a fit
                     self.failed = f"{type(e).__name__}: {e}"
-            return self._kernel
+            return self._kernels.get(key)
 
-    def _soa(self, points):
-        """The points as float32 x, y, z columns, converted once per point set (the search's
-        subsample is scored ~300 times)."""
-        ref, soa = self._pts
+    def sqdistances(self, theta, points) -> np.ndarray | None:
+        """(n,) squared distances of the points to the model at theta (float64), or None where
+        the kernel is not available."""
+        kern = self.kernel(True, True)
+        if kern is None:
+            return None
+        n = len(points)
+        out = np.empty(n)
+        if n == 0:
+            return out
+        tab, _ = self._table(np.asarray(theta, float)[None], 1.0, 0.0, float(n))
+        tab = np.ascontiguousarray(np.asarray(tab, np.float64))
+        px, py, pz = self._soa(points, True)
+        cuts = np.linspace(0, n, THREADS + 1).astype(int) if THREADS > 1 and n >= 8192 * THREADS else np.array([0, n])
+        jobs = [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
+        rest = [_pool().submit(kern, tab, 0, 1, px, py, pz, a, b, 1.0, out[a:b]) for a, b in jobs[1:]]
+        a, b = jobs[0]
+        kern(tab, 0, 1, px, py, pz, a, b, 1.0, out[a:b])
+        for f in rest:
+            f.result()
+        return out
+
+    def _soa(self, points, double: bool):
+        """The points as x, y, z columns, converted once per point set (the search's subsample
+        is scored ~300 times)."""
+        ref, soa = self._pts.get(double, (None, None))
         if ref is not points:
-            p = np.asarray(points, np.float32)
+            p = np.asarray(points, np.float64 if double else np.float32)
             soa = tuple(np.ascontiguousarray(p[:, k]) for k in range(3))
-            self._pts = (points, soa)
+            self._pts[double] = (points, soa)
         return soa
 
-    def values(self, thetas, points, s2, rho=0.0) -> np.ndarray | None:
-        """The objective of each row of thetas (float64 out, float32 inside), or None where the
-        kernel is not available."""
+    def values(self, thetas, points, s2, rho=0.0, double: bool = False) -> np.ndarray | None:
+        """The objective of each row of thetas, or None where the kernel is not available.
+        double: in float64 (the polish), else float32 (the search)."""
         thetas = np.asarray(thetas, float)
-        kern = self.kernel()
+        kern = self.kernel(double)
         if kern is None:
             return None
         if len(thetas) == 0:
             return np.zeros(0)
+        ft = np.float64 if double else np.float32
         tab, extra = self._table(thetas, float(s2), float(rho), float(len(points)))
-        tab = np.ascontiguousarray(np.asarray(tab, np.float32))
-        px, py, pz = self._soa(points)
-        out = np.zeros(len(thetas))
-        inv = np.float32(1.0 / float(s2))
-        S = len(thetas)
-        if THREADS == 1 or S < 2 * THREADS:
-            kern(tab, 0, S, px, py, pz, inv, out)
-        else:  # contiguous shares of the candidates, the first scored here
+        tab = np.ascontiguousarray(np.asarray(tab, ft))
+        px, py, pz = self._soa(points, double)
+        inv, S, n = ft(1.0 / float(s2)), len(thetas), len(points)
+        if THREADS > 1 and S >= 2 * THREADS:  # contiguous shares of the candidates, the first scored here
+            out = np.zeros((1, S))
             cuts = np.linspace(0, S, THREADS + 1).astype(int)
-            rest = [_pool().submit(kern, tab, int(a), int(b), px, py, pz, inv, out)
-                    for a, b in zip(cuts[1:-1], cuts[2:])]
-            kern(tab, 0, int(cuts[1]), px, py, pz, inv, out)
-            for f in rest:
-                f.result()
-        return out + np.asarray(extra, float)
+            jobs = [(int(a), int(b), 0, n, out[0]) for a, b in zip(cuts[:-1], cuts[1:])]
+        elif THREADS > 1 and n >= 8192 * THREADS:  # a few candidates on many points: shares of the points
+            out = np.zeros((THREADS, S))
+            cuts = np.linspace(0, n, THREADS + 1).astype(int)
+            jobs = [(0, S, int(a), int(b), out[t]) for t, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
+        else:
+            out = np.zeros((1, S))
+            jobs = [(0, S, 0, n, out[0])]
+        rest = [_pool().submit(kern, tab, c0, c1, px, py, pz, i0, i1, inv, o) for c0, c1, i0, i1, o in jobs[1:]]
+        c0, c1, i0, i1, o = jobs[0]
+        kern(tab, c0, c1, px, py, pz, i0, i1, inv, o)
+        for f in rest:
+            f.result()
+        return out.sum(axis=0) + np.asarray(extra, float)
+
+    def value_and_grad(self, theta, points, s2, rho=0.0, h: float = 1e-6):
+        """(F, dF/dtheta) in float64, the gradient by central differences of step h (m, rad): one
+        call for the 2 dim + 1 candidates. (The objective is smooth on the scale of sigma, >= 1 mm
+        here: the differences' error is ~1e-9 of the gradient at the noise level.) None where the
+        kernel is not available."""
+        theta = np.asarray(theta, float)
+        e = np.eye(len(theta)) * h
+        v = self.values(np.vstack([theta[None], theta + e, theta - e]), points, s2, rho, double=True)
+        if v is None:
+            return None
+        k = len(theta)
+        return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
 
 
 def build(fast_parts, area, violation, origin, dim: int) -> Native | None:
@@ -175,7 +218,7 @@ def build(fast_parts, area, violation, origin, dim: int) -> Native | None:
             prior = rho * np.sqrt(math.pi) * jnp.sqrt(s2) * area(theta)
             return row(theta), prior + jnp.where(v > 0, n * (1 + v), 0.0)
         return jax.vmap(one)(thetas)
-    return Native(structure, jax.jit(table), source(structure))
+    return Native(structure, jax.jit(table), source(structure, False))
 
 
 class _Unsupported(Exception):
@@ -200,9 +243,13 @@ def _nearest_only(q: PartArray):
 
 # --- code generation -------------------------------------------------------------------------
 
-def _dist(kind: str, v: str, p: list[str]) -> list[str]:
+CAPPED = ("cylinder", "cone")  # kinds whose caps are a per-candidate choice (their last parameter)
+
+
+def _dist(kind: str, v: str, p: list[str], caps: str | None = None) -> list[str]:
     """Scalar code setting `{v}` to the squared distance of local point (lx, ly, lz) to a part of
-    `kind` whose packed parameters are the variables p (compiler.sdf's kernels)."""
+    `kind` whose packed parameters are the variables p (compiler.sdf's kernels); caps: for a
+    cylinder or cone, the variable that says whether its caps count (None: they do not)."""
     if kind == "plane":
         return [f"{v} = lz * lz"]
     if kind == "rectangle":
@@ -217,16 +264,20 @@ def _dist(kind: str, v: str, p: list[str]) -> list[str]:
                 "mx = max(ex, F(0.0))", "my = max(ey, F(0.0))", "mz = max(ez, F(0.0))",
                 "mi = min(max(ex, max(ey, ez)), F(0.0))",
                 f"{v} = mx * mx + my * my + mz * mz + mi * mi"]
-    if kind in ("cylinder", "cone"):
-        r0, r1, h, caps = (p[0], p[0], p[1], p[2]) if kind == "cylinder" else p
-        return ["rr = np.sqrt(max(lx * lx + ly * ly, EPS))",
-                f"dr = {r1} - {r0}",
-                f"tt = min(max(((rr - {r0}) * dr + lz * {h}) / max(dr * dr + {h} * {h}, EPS), F(0.0)), F(1.0))",
-                f"ex = rr - {r0} - tt * dr", f"ez = lz - tt * {h}",
-                f"{v} = ex * ex + ez * ez",
-                f"if {caps} > F(0.5):",
-                f"    eb = max(rr - {r0}, F(0.0))", f"    et = max(rr - {r1}, F(0.0))",
-                f"    {v} = min({v}, min(eb * eb + lz * lz, et * et + (lz - {h}) * (lz - {h})))"]
+    if kind in CAPPED:
+        r0, r1, h = (p[0], p[0], p[1]) if kind == "cylinder" else p[:3]
+        code = ["rr = np.sqrt(max(lx * lx + ly * ly, EPS))"]
+        if kind == "cylinder":  # the side: the segment r0 = r1 from z = 0 to h
+            code += [f"ez = lz - min(max(lz, F(0.0)), {h})", f"ex = rr - {r0}", f"{v} = ex * ex + ez * ez"]
+        else:
+            code += [f"dr = {r1} - {r0}",
+                     f"tt = min(max(((rr - {r0}) * dr + lz * {h}) * IH, F(0.0)), F(1.0))",
+                     f"ex = rr - {r0} - tt * dr", f"ez = lz - tt * {h}", f"{v} = ex * ex + ez * ez"]
+        if caps:
+            code += [f"eb = max(rr - {r0}, F(0.0))", f"et = max(rr - {r1}, F(0.0))",
+                     f"ec = min(eb * eb + lz * lz, et * et + (lz - {h}) * (lz - {h}))",
+                     f"{v} = min({v}, ec) if {caps} else {v}"]
+        return code
     if kind == "sphere":
         return [f"ex = np.sqrt(max(lx * lx + ly * ly + lz * lz, EPS)) - {p[0]}", f"{v} = ex * ex"]
     if kind == "torus":
@@ -240,6 +291,24 @@ def _local(j: int, base: str) -> list[str]:
     return [f"l{a} = {base}x * R{j}_0{k} + {base}y * R{j}_1{k} + {base}z * R{j}_2{k}"
             for k, a in enumerate("xyz")]
 
+
+_EXP64 = """
+@njit(fastmath=True, inline='always', cache=True)
+def _exp(x):
+    # exp(x) for x <= 0 in float64 as exp(x/64)^64, a degree-10 Taylor polynomial on [-1, 0]:
+    # vectorises; relative error below 1e-15 on [-8, 0] and 2e-6 at -64, 0 below -64 (1.6e-28)
+    y = max(x, F(-64.0)) * F(0.015625)
+    p = F(1.0) + y * (F(1.0) + y * (F(0.5) + y * (F(1.0 / 6) + y * (F(1.0 / 24) + y * (F(1.0 / 120) + y * (
+        F(1.0 / 720) + y * (F(1.0 / 5040) + y * (F(1.0 / 40320) + y * (F(1.0 / 362880) + y * F(1.0 / 3628800))))))))))
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    p = p * p
+    return p if x > F(-64.0) else F(0.0)
+
+"""
 
 _EXP = """
 @njit(fastmath=True, inline='always', cache=True)
@@ -258,15 +327,29 @@ def _exp(x):
 """
 
 
-def source(slots: tuple[Slot, ...]) -> str:
-    head = [f"# generated by genfit.compiler.native v{VERSION}: {[(s.kind, s.array, s.always) for s in slots]}",
-            "import math", "import numpy as np", "from numba import njit", "F = np.float32",
-            "EPS = np.float32(1e-24)", "FAR = np.float32(1e12)", "", _EXP,
+def source(slots: tuple[Slot, ...], double: bool, dist: bool = False) -> str:
+    """The kernel's module: kernel(tab, c0, c1, px, py, pz, i0, i1, inv, out) sets out[c], for
+    the candidates c0 <= c < c1 (rows of tab), to the robust sum over the points i0 <= i < i1;
+    dist: instead sets out[i - i0] to point i's squared distance to candidate c0.
+
+    One fused loop over the points per candidate (every part's distance, their minimum, the robust
+    term), branch-free so that it vectorises; the choices that hold for a whole candidate pick one
+    of up to four versions of it outside the loop: whether every translational loop's nearest
+    instance alone is its distance (else both neighbours are evaluated too), and whether any
+    cylinder or cone has caps (else no cap is computed). With the branches inside the loop LLVM
+    computed both sides for every point, and a buffer of distances per point cost 2x."""
+    ft = "float64" if double else "float32"
+    what = "squared distances" if dist else "robust sums"
+    head = [f"# generated by genfit.compiler.native v{VERSION}, {what} in {ft}: {[(s.kind, s.array, s.always) for s in slots]}",
+            "import math", "import numpy as np", "from numba import njit", f"F = np.{ft}",
+            "EPS = F(1e-24)", "FAR = F(1e12)", "", _EXP64 if double else _EXP,
             "@njit(nogil=True, fastmath=True, cache=True, error_model='numpy')",
-            "def kernel(tab, c0, c1, px, py, pz, inv, out):",
-            "    n = px.shape[0]",
-            "    for c in range(c0, c1):"]
-    pre, body = [], []
+            "def kernel(tab, c0, c1, px, py, pz, i0, i1, inv, out):",
+            # slices: a loop over range(i0, i1) did not vectorise (2.5x slower)
+            "    xs = px[i0:i1]", "    ys = py[i0:i1]", "    zs = pz[i0:i1]", "    m = xs.shape[0]",
+            "    for c in range(c0, c0 + 1):" if dist else "    for c in range(c0, c1):"]
+    pre = []
+    near_flags, cap_flags = [], []
     for j, s in enumerate(slots):
         o = s.offset
         pre += [f"R{j}_{a}{b} = tab[c, {o + 3 * a + b}]" for a in range(3) for b in range(3)]
@@ -274,36 +357,63 @@ def source(slots: tuple[Slot, ...]) -> str:
         o += 12
         if s.array:
             pre += [f"D{j}{a} = tab[c, {o + k}]" for k, a in enumerate("xyz")]
-            pre += [f"S{j} = tab[c, {o + 3}]", f"L{j} = tab[c, {o + 4}] - F(1.0)", f"N{j} = tab[c, {o + 5}] > F(0.5)",
+            pre += [f"S{j} = tab[c, {o + 3}]", f"L{j} = tab[c, {o + 4}] - F(1.0)",
                     f"DD{j} = F(1.0) / max(D{j}x * D{j}x + D{j}y * D{j}y + D{j}z * D{j}z, EPS)"]
+            near_flags.append(f"tab[c, {o + 5}] > F(0.5)")
             o += 6
         ps = [f"P{j}_{k}" for k in range(len(LAYOUT[s.kind]))]
         pre += [f"{v} = tab[c, {o + k}]" for k, v in enumerate(ps)]
         o += len(ps)
+        if s.kind == "cone":
+            pre.append(f"IH = F(1.0) / max(({ps[1]} - {ps[0]}) * ({ps[1]} - {ps[0]}) + {ps[2]} * {ps[2]}, EPS)")
+        if s.kind in CAPPED:
+            pre.append(f"C{j} = {ps[-1]} > F(0.5)")
+            cap_flags.append(f"C{j}")
         act = "True" if s.always else f"tab[c, {o}] > F(0.5)"
         if s.array:
             act = f"({act}) and L{j} >= S{j}"
         pre.append(f"A{j} = {act}")
-        if s.array:
-            inner = [f"qx = x - T{j}x", f"qy = y - T{j}y", f"qz = z - T{j}z",
-                     f"k = np.floor((qx * D{j}x + qy * D{j}y + qz * D{j}z) * DD{j} + F(0.5))",
-                     f"k = min(max(k, S{j}), L{j})"]
+    pre.append("NEAR = " + (" and ".join(f"({f})" for f in near_flags) if near_flags else "True"))
+    pre.append("CAPS = " + (" or ".join(cap_flags) if cap_flags else "False"))
 
-            def instance(idx):
-                return [f"bx = qx - {idx} * D{j}x", f"by = qy - {idx} * D{j}y", f"bz = qz - {idx} * D{j}z"] + \
-                    _local(j, "b") + _dist(s.kind, "dj", ps) + [f"d2 = min(d2, dj if A{j} else FAR)"]
-            inner += instance("k")
-            inner += [f"if not N{j}:"] + ["    " + ln for ln in
-                                          [f"kk = max(k - F(1.0), S{j})"] + instance("kk") +
-                                          [f"kk = min(k + F(1.0), L{j})"] + instance("kk")]
-        else:
-            inner = [f"bx = x - T{j}x", f"by = y - T{j}y", f"bz = z - T{j}z"]
-            inner += _local(j, "b") + _dist(s.kind, "dj", ps) + [f"d2 = min(d2, dj if A{j} else FAR)"]
-        body += inner
-    loop = ["acc = F(0.0)", "for i0 in range(n):", "    x = px[i0]", "    y = py[i0]", "    z = pz[i0]",
-            "    d2 = FAR"] + ["    " + ln for ln in body] + \
-           ["    acc += F(1.0) - _exp(-d2 * inv)", "out[c] = acc"]
-    return "\n".join(head + ["        " + ln for ln in pre + loop]) + "\n"
+    def part_code(j: int, s: Slot, near: bool, caps: bool) -> list[str]:
+        ps = [f"P{j}_{k}" for k in range(len(LAYOUT[s.kind]))]
+
+        def one(shift: str) -> list[str]:
+            code = [f"qx = x - T{j}x", f"qy = y - T{j}y", f"qz = z - T{j}z"]
+            if s.array:
+                code += [f"k = min(max(K{j}{shift}, S{j}), L{j})",
+                         f"qx = qx - k * D{j}x", f"qy = qy - k * D{j}y", f"qz = qz - k * D{j}z"]
+            code += _local(j, "q") + _dist(s.kind, "dj", ps, f"C{j}" if caps and s.kind in CAPPED else None)
+            return code + [f"d2 = min(d2, dj if A{j} else FAR)"]
+        code = []
+        if s.array:
+            # the nearest instance, clamped to the loop's range before its neighbours are taken
+            code.append(f"K{j} = min(max(np.floor(((x - T{j}x) * D{j}x + (y - T{j}y) * D{j}y + (z - T{j}z) * D{j}z)"
+                        f" * DD{j} + F(0.5)), S{j}), L{j})")
+        code += one("")
+        if s.array and not near:
+            code += one(" - F(1.0)") + one(" + F(1.0)")
+        return code
+
+    def loop(near: bool, caps: bool) -> list[str]:
+        code = ["acc = F(0.0)", "for ip in range(m):", "    x = xs[ip]", "    y = ys[ip]", "    z = zs[ip]",
+                "    d2 = FAR"]
+        for j, s in enumerate(slots):
+            code += ["    " + ln for ln in part_code(j, s, near, caps)]
+        if dist:
+            return code + ["    out[ip] = d2"]
+        return code + ["    acc += F(1.0) - _exp(-d2 * inv)", "out[c] = acc"]
+
+    versions = [(n, c) for n in ((True, False) if near_flags else (True,))
+                for c in ((False, True) if cap_flags else (False,))]
+    body = list(pre)
+    for i, (n, c) in enumerate(versions):
+        cond = " and ".join(([("NEAR" if n else "not NEAR")] if near_flags else []) +
+                            ([("CAPS" if c else "not CAPS")] if cap_flags else [])) or "True"
+        body.append(("if " if i == 0 else "elif ") + cond + ":")
+        body += ["    " + ln for ln in loop(n, c)]
+    return "\n".join(head + ["        " + ln for ln in body]) + "\n"
 
 
 def _cache_dir() -> Path | None:

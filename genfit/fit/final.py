@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from genfit.fit.grid import CellGrid
-from genfit.fit.objective import Objective, over_blocks, shell_density
+from genfit.fit.objective import Objective, shell_density
 from genfit.fit.polish import newton, polish
 from genfit.fit.pool import INLIER_SIGMAS, dist_fn
 from genfit.fit.support import prune
@@ -59,7 +59,7 @@ def around(problem: FitProblem, theta, points, grid: CellGrid | None,
         nr = grid.near(dist_fn(problem, theta), reach)
         pts, d = nr.points, nr.d
     else:
-        d = over_blocks(dist_fn(problem, theta), points)
+        d = dist_fn(problem, theta)(points)
         pts, d = points[d < reach], d[d < reach]
     keep = d < 6 * sigma_f
     return pts[keep], d[keep], shell_density(d, problem.surface_area(theta), inner, outer)
@@ -85,7 +85,7 @@ def _trimmed(problem, obj, theta, near, n_near_in, psub, frac, sigma_f, rho, clu
     if area <= 0:
         return None
     s2, t = sigma_f ** 2, INLIER_SIGMAS * sigma_f
-    d = over_blocks(dist_fn(problem, theta), psub)
+    d = dist_fn(problem, theta)(psub)
     sub, n_in = psub[d < 6 * sigma_f], int(np.count_nonzero(d < t))
     if n_in == 0:
         return None
@@ -99,5 +99,5 @@ def _trimmed(problem, obj, theta, near, n_near_in, psub, frac, sigma_f, rho, clu
     if gave_up <= 0:
         return None
     e = clutter * 2 * t * gave_up
-    lost = n_near_in - int(np.count_nonzero(over_blocks(dist_fn(problem, relaxed), near) < t))
+    lost = n_near_in - int(np.count_nonzero(dist_fn(problem, relaxed)(near) < t))
     return (relaxed, gave_up) if lost <= 2 * e + 5 * math.sqrt(e) else None

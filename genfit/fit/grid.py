@@ -17,7 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
-from genfit.fit.objective import over_blocks
 
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
 MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would cost more than they save
@@ -95,10 +94,10 @@ class CellGrid:
 
     def near(self, distance, cut: float) -> Near:
         """The alive points within `cut` of the model whose unsigned distance function is
-        `distance(points (m, 3)) -> (m,)`; it is called on the cells' centres, then on the points
-        of the cells kept."""
-        pos = self.candidates(over_blocks(distance, self.centres), cut)
+        `distance(points (m, 3)) -> (m,)` (numpy, any m: pool.dist_fn); it is called on the cells'
+        centres, then on the points of the cells kept."""
+        pos = self.candidates(distance(self.centres), cut)
         pts = self.sorted[pos]
-        d = over_blocks(distance, pts)
+        d = distance(pts)
         ok = d < cut
         return Near(pts[ok], d[ok], self.order[pos[ok]], self.n_alive - int(ok.sum()))

@@ -18,6 +18,7 @@ import numpy as np
 from genfit.fit.freeform import TEMPLATE_SAMPLES, data_surface, make_model_to_data, time_one
 from genfit.fit.objective import batch_violation, robust_sum
 from genfit.fit.polish import polish
+from genfit.fit.de import evolve_scipy
 from genfit.fit.search import _feasible_init, anneal_search, distinct
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
@@ -150,7 +151,7 @@ def fit_model_to_data(problem: FitProblem, data: np.ndarray, rng: np.random.Gene
     def search(job, g):
         blo, bhi, start, ps, n_gens = job
         return anneal_search(coarse, sub, blo, bhi, integ, [1.0], g, popsize=ps, gens_per_stage=n_gens,
-                             init=start)[0]
+                             init=start, engine=evolve_scipy)[0]
     with ThreadPoolExecutor(max_workers=THREADS) as ex:
         pools = list(ex.map(search, jobs, gens))
     pool = np.concatenate(pools)

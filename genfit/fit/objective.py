@@ -92,7 +92,14 @@ class Objective:
         return [f(theta, blk, float(s2), w, float(rho), n, float(i == 0))
                 for i, (blk, w) in enumerate(blocks(points))]
 
+    def _nat(self):
+        return self.native() if self.native is not None else None
+
     def value(self, theta, points, s2, rho=0.0):
+        nat = self._nat()
+        out = nat.values(np.asarray(theta, float)[None], points, s2, rho, double=True) if nat is not None else None
+        if out is not None:
+            return float(out[0])
         return float(sum(float(v) for v in self._shares(self._block, theta, points, s2, rho)))
 
     def kernel_value(self, theta, points, s2, w, rho=0.0):
@@ -111,8 +118,8 @@ class Objective:
         thetas = np.asarray(thetas, float)
         if len(thetas) == 0:
             return np.zeros(0)
-        nat = self.native() if single and self.native is not None else None
-        out = nat.values(thetas, points, s2, rho) if nat is not None else None
+        nat = self._nat()
+        out = nat.values(thetas, points, s2, rho, double=not single) if nat is not None else None
         if out is not None:
             return out
         p, w = pad_points(points)
@@ -125,6 +132,10 @@ class Objective:
         return np.asarray(self._batch(batch, p, s2, w, rho))[:len(thetas)]
 
     def value_and_grad(self, theta, points, s2, rho=0.0):
+        nat = self._nat()
+        out = nat.value_and_grad(theta, points, s2, rho) if nat is not None else None
+        if out is not None:
+            return out
         g = sum(np.asarray(v, float) for v in self._shares(self._block_grad, theta, points, s2, rho))
         return self.value(theta, points, s2, rho), g
 
@@ -170,6 +181,18 @@ def over_blocks(f, points: np.ndarray) -> np.ndarray:
         return np.zeros(0)
     out = [np.asarray(f(blk))[:int(w.sum())] for blk, w in blocks(points)]  # real rows come first
     return out[0] if len(out) == 1 else np.concatenate(out)
+
+
+def sqdistances(problem: FitProblem, theta, points: np.ndarray) -> np.ndarray:
+    """(n,) squared distances of the points to the model at theta, float64: the problem's native
+    kernel where it has one (compiler.native), else its XLA distance over `blocks`."""
+    nat = problem.native() if problem.native is not None else None
+    d2 = nat.sqdistances(theta, points) if nat is not None else None
+    return d2 if d2 is not None else over_blocks(lambda q: problem.sqdistance(theta, q), points)
+
+
+def distances(problem: FitProblem, theta, points: np.ndarray) -> np.ndarray:
+    return np.sqrt(sqdistances(problem, theta, points))
 
 
 def block_sums(f, points: np.ndarray) -> list[np.ndarray]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from genfit.fit.grid import CellGrid
-from genfit.fit.objective import over_blocks
+from genfit.fit.objective import distances
 from genfit.fit.uncertainty import standard_errors
 from genfit.problem import FitProblem
 from genfit.result import Instance
@@ -16,7 +16,8 @@ SHELL = 4.0          # --instances auto: the background is counted from 1 to SHE
 
 
 def dist_fn(problem: FitProblem, theta):
-    return lambda q: problem.distance(theta, q)
+    """points (m, 3) -> (m,) their distances to the model at theta (objective.distances)."""
+    return lambda q: distances(problem, theta, q)
 
 
 def instance_of(problem: FitProblem, theta, points, eps: float, sigma: float, idx: int,
@@ -24,7 +25,7 @@ def instance_of(problem: FitProblem, theta, points, eps: float, sigma: float, id
     """d, se: the points' distances and the standard errors, when the caller has them."""
     spec = problem.spec
     lo, hi = spec.bounds()
-    d = over_blocks(dist_fn(problem, theta), points) if d is None else d
+    d = dist_fn(problem, theta)(points) if d is None else d
     inl = d < INLIER_SIGMAS * sigma
     se = standard_errors(problem, theta, points, sigma, spec.integrality(), lo, hi) if se is None else se
     names = spec.free
@@ -85,7 +86,7 @@ class Pool:
         roof, do not (1.3-1.8x)."""
         reach = SHELL * t if background else t
         if self.grid is None:
-            d = over_blocks(dist_fn(problem, theta), self.points)
+            d = dist_fn(problem, theta)(self.points)
             mask, n_shell = d < t, int(np.count_nonzero((d >= t) & (d < reach)))
         else:
             nr = self.grid.near(dist_fn(problem, theta), reach)
@@ -112,7 +113,7 @@ class Pool:
         taken = np.flatnonzero(self.owner >= 0)
         if not len(taken):
             return -1, 0
-        d = over_blocks(dist_fn(problem, theta), self.all[taken])
+        d = dist_fn(problem, theta)(self.all[taken])
         counts = np.bincount(self.owner[taken[d < t]], minlength=self.owner.max() + 1)
         k = int(np.argmax(counts))
         return k, int(counts[k])

@@ -11,7 +11,7 @@ import numpy as np
 from genfit.cloud import Cloud, estimate_noise
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import (background_density, batch_violation, box_volume, make_objective,
-                                  over_blocks, sigma_for_noise, single_ok)
+                                  sigma_for_noise, single_ok, sqdistances)
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
@@ -70,8 +70,7 @@ def _schedule(sigma0: float, sigma_f: float, factor: float = 0.5) -> list[float]
 
 
 def _near(problem: FitProblem, theta, points, cut: float) -> np.ndarray:
-    d2 = over_blocks(lambda q: problem.sqdistance(theta, q), points)
-    return points[d2 < cut * cut]
+    return points[sqdistances(problem, theta, points) < cut * cut]
 
 
 def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig, rng,

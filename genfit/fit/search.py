@@ -5,8 +5,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.optimize import differential_evolution
-
+from genfit.fit.de import evolve
 from genfit.fit.objective import Objective
 
 
@@ -15,7 +14,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
                   popsize: int = 15, gens_per_stage: int = 40,
                   on_stage=None, feasible=None, strata: int = 4, rho: float = 0.0,
                   strata_gens: int | None = None, init: np.ndarray | None = None,
-                  single: bool = False, improve=None) -> tuple[np.ndarray, np.ndarray]:
+                  single: bool = False, improve=None, engine=evolve) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
     The first (coarsest) stage runs once per stratum of the widest integer parameter (see
@@ -28,6 +27,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
     better. A stratum's best is often a row shifted by one column (an end column off the real
     row, the other end one short), which scores worse than the comb of thin columns another
     stratum settled on; one move makes it the real row, and the winner.
+    engine: fit.de.evolve, or fit.de.evolve_scipy.
     Returns the final population (S, dim), sorted best first, and its energies (S,).
     """
     dim = len(lo)
@@ -46,17 +46,14 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
     def run(sigma, pop, blo, bhi, gens):
         s2 = float(sigma) ** 2
 
-        def func(x):  # x: (dim, S) from scipy's vectorized mode
-            return obj.values(np.ascontiguousarray(x.T), points, s2, rho, single=single)
+        def func(x):  # x: (S, dim), a whole generation
+            return obj.values(x, points, s2, rho, single=single)
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = differential_evolution(
-                func, list(zip(blo, bhi)), strategy="best1bin", maxiter=gens, popsize=popsize,
-                tol=1e-8, mutation=(0.5, 1.0), recombination=0.7, seed=int(rng.integers(2**31)),
-                polish=False, init=np.clip(pop, blo, bhi), vectorized=True, updating="deferred",
-                integrality=integrality if integrality.any() else None)
-        return improved(sigma, (np.asarray(res.population), np.asarray(res.population_energies)))
+            res = engine(func, blo, bhi, np.clip(pop, blo, bhi), gens, rng, integrality,
+                         mutation=(0.5, 1.0), recombination=0.7)
+        return improved(sigma, res)
 
     for k, sigma in enumerate(sigmas):
         if k == 0 and init is not None:

@@ -15,7 +15,7 @@ import functools
 
 import numpy as np
 
-from genfit.fit.objective import block_sums, over_blocks
+from genfit.fit.objective import block_sums, distances
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
@@ -30,7 +30,7 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     dim = len(theta)
     out = np.zeros(dim)
     free = ~integrality & (hi > lo)
-    d_all = over_blocks(lambda q: problem.distance(theta, q), points)
+    d_all = distances(problem, theta, points)
     keep = d_all < CUT * sigma
     near = points[keep]
     k = int(free.sum())

@@ -1,0 +1,49 @@
+"""fit.de: the generation-at-once differential evolution finds minima, keeps integers integral and
+inside their bounds, and draws each member's partners distinct from it and from each other."""
+from __future__ import annotations
+
+import numpy as np
+
+from genfit.fit.de import _partners, evolve, evolve_scipy
+
+
+def test_partners_are_distinct_and_cover_the_population():
+    rng = np.random.default_rng(0)
+    for S in (3, 4, 7, 96):
+        seen = np.zeros((S, S), int)
+        for _ in range(300):
+            r1, r2 = _partners(S, rng)
+            i = np.arange(S)
+            assert (r1 != i).all() and (r2 != i).all() and (r1 != r2).all()
+            seen[i, r1] += 1
+            seen[i, r2] += 1
+        off = ~np.eye(S, dtype=bool)
+        assert (seen[off] > 0).all() or S == 96  # every pair drawn (a 96-member population: most)
+        assert seen[np.eye(S, dtype=bool)].sum() == 0
+
+
+def _rastrigin(x):  # (S, 3): an integer count, two continuous components; minimum 0 at (7, 0.3, -1.2)
+    c, u, v = x[:, 0], x[:, 1] - 0.3, x[:, 2] + 1.2
+    return (c - 7) ** 2 + 20 + u ** 2 + v ** 2 - 10 * np.cos(2 * np.pi * u) - 10 * np.cos(2 * np.pi * v)
+
+
+def test_evolve_finds_the_global_minimum_with_an_integer():
+    lo, hi = np.array([2.0, -5.0, -5.0]), np.array([40.0, 5.0, 5.0])
+    integ = np.array([True, False, False])
+    for engine in (evolve, evolve_scipy):
+        rng = np.random.default_rng(1)
+        init = lo + rng.random((45, 3)) * (hi - lo)
+        pop, en = engine(_rastrigin, lo, hi, init, 200, rng, integ)
+        best = pop[np.argmin(en)]
+        assert np.all(pop >= lo) and np.all(pop <= hi)
+        assert np.all(pop[:, 0] == np.round(pop[:, 0]))
+        assert best[0] == 7 and abs(best[1] - 0.3) < 0.01 and abs(best[2] + 1.2) < 0.01, (engine.__name__, best)
+        np.testing.assert_allclose(en, _rastrigin(pop), atol=1e-12)  # energies belong to their members
+
+
+def test_evolve_with_a_fixed_component():
+    lo, hi = np.array([0.0, 1.5]), np.array([1.0, 1.5])
+    rng = np.random.default_rng(2)
+    init = np.column_stack([rng.random(20), np.full(20, 1.5)])
+    pop, en = evolve(lambda x: (x[:, 0] - 0.25) ** 2 + x[:, 1], lo, hi, init, 60, rng)
+    assert np.all(pop[:, 1] == 1.5) and abs(pop[np.argmin(en), 0] - 0.25) < 1e-3
