@@ -95,6 +95,17 @@ class Native:
                     self.failed = f"{type(e).__name__}: {e}"
             return self._kernels.get(key)
 
+    def preload(self) -> threading.Thread:
+        """Load (or compile) the fit's kernels in a thread, while the cloud's noise is measured:
+        numba's import and the cached machine code take ~0.8 s of a fresh process. The calls
+        that need a kernel wait for it. Not a daemon: interpreter exit waits for a compile."""
+        def load():
+            for double, dist in ((False, False), (True, False), (True, True)):
+                self.kernel(double, dist)
+        t = threading.Thread(target=load, name="genfit-native-load")
+        t.start()
+        return t
+
     def sqdistances(self, theta, points) -> np.ndarray | None:
         """(n,) squared distances of the points to the model at theta (float64), or None where
         the kernel is not available."""

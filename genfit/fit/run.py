@@ -233,6 +233,9 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     if len(points) < max(10, problem.spec.dim + 1):
         raise InputError(f"only {len(points)} points: too few to fit {problem.spec.dim} parameters",
                          file=cloud.path)
+    nat = problem.native() if problem.native is not None and cfg.objective == "robust" else None
+    if nat is not None:
+        nat.preload()
     eps, eps_src = noise_level(points, cfg, rng)
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
     # the grid pays for itself over an extraction's many passes; one instance makes ~4 (2M points:
