@@ -1,21 +1,20 @@
-"""Native population kernels: the global search's objective as one numba function per part
-structure, generated from the model's parts and cached on disk.
+"""Native kernels: the objective's sums over points (the global search's generations in float32,
+the polish's values and central-difference gradients in float64) and the points' distances, as
+numba functions generated per part structure (compiler.kernelgen) and cached on disk.
 
 A DE generation scores ~100 candidates on the search's subsample. On XLA CPU that is a loop of
 vmapped chunks (fit.objective.chunked_map) whose every operation materialises an array; here one
 loop per candidate runs over the points with every part's distance, the minimum and the robust
-sum fused in registers, in float32. The parts' frames and parameters come from the compiler's
-own evaluation (JAX, vmapped over the candidates: a small table, one row per candidate), so the
-model language is not re-implemented: only the primitives' distances are (compiler.sdf's, as
-scalar code).
+sum fused in registers. The parts' frames and parameters come from the compiler's own evaluation
+(JAX, vmapped over the candidates: a small table, one row per candidate), so the model language
+is not re-implemented: only the primitives' distances are (compiler.sdf's, as scalar code).
 
-The kernel is generated from the *structure* (the parts' kinds, which are translational loops,
-which are always active); its source goes to $GENFIT_CACHE_DIR/native (default
-~/.cache/genfit/native) under a hash of the structure and the generator's version, and numba
-caches its machine code beside it: a structure fitted once loads in milliseconds the next time
-(a fresh compile takes ~1-2 s). GENFIT_NO_CACHE=1 (`--no-cache`) compiles in a temporary folder;
-GENFIT_NATIVE=0 keeps the search on XLA. Models with parts this file does not know (B-spline
-patches, meshes) stay on XLA.
+The source goes to $GENFIT_CACHE_DIR/native (default ~/.cache/genfit/native) under a hash of
+itself (the structure and the generator's version), and numba caches its machine code beside
+it: a structure compiles once (1-5 s) and loads in ~0.1 s after numba's import in a new process.
+GENFIT_NO_CACHE=1 (`--no-cache`) compiles in a temporary folder; GENFIT_NATIVE=0 keeps every
+evaluation on XLA. Models with parts kernelgen does not know (B-spline patches, meshes) stay on
+XLA.
 """
 from __future__ import annotations
 
@@ -27,17 +26,15 @@ import sys
 import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from genfit.compiler.evaluate import PartArray
+from genfit.compiler.kernelgen import KINDS, Slot, source
 from genfit.compiler.sdf import LAYOUT
 from genfit.jaxcfg import jax, jnp
 
-VERSION = 6  # of the generated code: part of the cache key
-KINDS = ("plane", "rectangle", "disc", "box", "cylinder", "cone", "sphere", "torus")
 _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, from its packed parameters
     "disc": lambda p: p[0], "cylinder": lambda p: p[0], "cone": lambda p: jnp.maximum(p[0], p[1]),
     "sphere": lambda p: p[0], "torus": lambda p: p[0] + p[1],
@@ -50,20 +47,6 @@ def _pool() -> ThreadPoolExecutor:
     if not _POOL:
         _POOL.append(ThreadPoolExecutor(THREADS - 1, thread_name_prefix="genfit-native"))
     return _POOL[0]
-
-
-@dataclass(frozen=True)
-class Slot:
-    """One part's place in a candidate's row of the table."""
-
-    kind: str
-    array: bool    # a translational loop (evaluate.PartArray): nearest-instance lookup
-    always: bool   # active whatever theta (no mask column is read)
-    offset: int
-
-    @property
-    def width(self) -> int:
-        return 9 + 3 + (6 if self.array else 0) + len(LAYOUT[self.kind]) + 1
 
 
 def enabled() -> bool:
@@ -250,181 +233,6 @@ def _nearest_only(q: PartArray):
         axis = jnp.asarray(q.R, float)[:, 2]
         ok = jnp.logical_and(ok, jnp.abs(jnp.dot(axis, dt)) <= 1e-6 * spacing)
     return jnp.where(ok, 1.0, 0.0)
-
-
-# --- code generation -------------------------------------------------------------------------
-
-CAPPED = ("cylinder", "cone")  # kinds whose caps are a per-candidate choice (their last parameter)
-
-
-def _dist(kind: str, v: str, p: list[str], caps: str | None = None) -> list[str]:
-    """Scalar code setting `{v}` to the squared distance of local point (lx, ly, lz) to a part of
-    `kind` whose packed parameters are the variables p (compiler.sdf's kernels); caps: for a
-    cylinder or cone, the variable that says whether its caps count (None: they do not)."""
-    if kind == "plane":
-        return [f"{v} = lz * lz"]
-    if kind == "rectangle":
-        return [f"ex = max(abs(lx) - {p[0]} * F(0.5), F(0.0))", f"ey = max(abs(ly) - {p[1]} * F(0.5), F(0.0))",
-                f"{v} = ex * ex + ey * ey + lz * lz"]
-    if kind == "disc":
-        return ["rr = np.sqrt(max(lx * lx + ly * ly, EPS))", f"ex = max(rr - {p[0]}, F(0.0))",
-                f"{v} = ex * ex + lz * lz"]
-    if kind == "box":
-        return [f"ex = abs(lx) - {p[0]} * F(0.5)", f"ey = abs(ly) - {p[1]} * F(0.5)",
-                f"ez = abs(lz) - {p[2]} * F(0.5)",
-                "mx = max(ex, F(0.0))", "my = max(ey, F(0.0))", "mz = max(ez, F(0.0))",
-                "mi = min(max(ex, max(ey, ez)), F(0.0))",
-                f"{v} = mx * mx + my * my + mz * mz + mi * mi"]
-    if kind in CAPPED:
-        r0, r1, h = (p[0], p[0], p[1]) if kind == "cylinder" else p[:3]
-        code = ["rr = np.sqrt(max(lx * lx + ly * ly, EPS))"]
-        if kind == "cylinder":  # the side: the segment r0 = r1 from z = 0 to h
-            code += [f"ez = lz - min(max(lz, F(0.0)), {h})", f"ex = rr - {r0}", f"{v} = ex * ex + ez * ez"]
-        else:
-            code += [f"dr = {r1} - {r0}",
-                     f"tt = min(max(((rr - {r0}) * dr + lz * {h}) * IH, F(0.0)), F(1.0))",
-                     f"ex = rr - {r0} - tt * dr", f"ez = lz - tt * {h}", f"{v} = ex * ex + ez * ez"]
-        if caps:
-            code += [f"eb = max(rr - {r0}, F(0.0))", f"et = max(rr - {r1}, F(0.0))",
-                     f"ec = min(eb * eb + lz * lz, et * et + (lz - {h}) * (lz - {h}))",
-                     f"{v} = min({v}, ec) if {caps} else {v}"]
-        return code
-    if kind == "sphere":
-        return [f"ex = np.sqrt(max(lx * lx + ly * ly + lz * lz, EPS)) - {p[0]}", f"{v} = ex * ex"]
-    if kind == "torus":
-        return ["rr = np.sqrt(max(lx * lx + ly * ly, EPS)) - " + p[0],
-                f"ex = np.sqrt(max(rr * rr + lz * lz, EPS)) - {p[1]}", f"{v} = ex * ex"]
-    raise KeyError(kind)
-
-
-def _local(j: int, base: str) -> list[str]:
-    """lx, ly, lz = (q - t) R for part j, with q - t given as the variables {base}x, y, z."""
-    return [f"l{a} = {base}x * R{j}_0{k} + {base}y * R{j}_1{k} + {base}z * R{j}_2{k}"
-            for k, a in enumerate("xyz")]
-
-
-_EXP64 = """
-@njit(fastmath=True, inline='always', cache=True)
-def _exp(x):
-    # exp(x) for x <= 0 in float64 as exp(x/64)^64, a degree-10 Taylor polynomial on [-1, 0]:
-    # vectorises; relative error below 1e-15 on [-8, 0] and 2e-6 at -64, 0 below -64 (1.6e-28)
-    y = max(x, F(-64.0)) * F(0.015625)
-    p = F(1.0) + y * (F(1.0) + y * (F(0.5) + y * (F(1.0 / 6) + y * (F(1.0 / 24) + y * (F(1.0 / 120) + y * (
-        F(1.0 / 720) + y * (F(1.0 / 5040) + y * (F(1.0 / 40320) + y * (F(1.0 / 362880) + y * F(1.0 / 3628800))))))))))
-    p = p * p
-    p = p * p
-    p = p * p
-    p = p * p
-    p = p * p
-    p = p * p
-    return p if x > F(-64.0) else F(0.0)
-
-"""
-
-_EXP = """
-@njit(fastmath=True, inline='always', cache=True)
-def _exp(x):
-    # exp(x) for x <= 0 in float32 as exp(x/16)^16, a degree-6 Taylor polynomial on [-1, 0]:
-    # arithmetic only, so the point loop vectorises (libm's exp does not); absolute error below
-    # 1e-6 on [-16, 0], and 0 below -16 (exp(-16) = 1.1e-7)
-    y = max(x, F(-16.0)) * F(0.0625)
-    p = F(1.0) + y * (F(1.0) + y * (F(0.5) + y * (F(1.0 / 6) + y * (F(1.0 / 24) + y * (F(1.0 / 120) + y * F(1.0 / 720))))))
-    p = p * p
-    p = p * p
-    p = p * p
-    p = p * p
-    return p if x > F(-16.0) else F(0.0)
-
-"""
-
-
-def source(slots: tuple[Slot, ...], double: bool, dist: bool = False) -> str:
-    """The kernel's module: kernel(tab, c0, c1, px, py, pz, i0, i1, inv, out) sets out[c], for
-    the candidates c0 <= c < c1 (rows of tab), to the robust sum over the points i0 <= i < i1;
-    dist: instead sets out[i - i0] to point i's squared distance to candidate c0.
-
-    One fused loop over the points per candidate (every part's distance, their minimum, the robust
-    term), branch-free so that it vectorises; the choices that hold for a whole candidate pick one
-    of up to four versions of it outside the loop: whether every translational loop's nearest
-    instance alone is its distance (else both neighbours are evaluated too), and whether any
-    cylinder or cone has caps (else no cap is computed). With the branches inside the loop LLVM
-    computed both sides for every point, and a buffer of distances per point cost 2x."""
-    ft = "float64" if double else "float32"
-    what = "squared distances" if dist else "robust sums"
-    head = [f"# generated by genfit.compiler.native v{VERSION}, {what} in {ft}: {[(s.kind, s.array, s.always) for s in slots]}",
-            "import math", "import numpy as np", "from numba import njit", f"F = np.{ft}",
-            "EPS = F(1e-24)", "FAR = F(1e12)", "", _EXP64 if double else _EXP,
-            "@njit(nogil=True, fastmath=True, cache=True, error_model='numpy')",
-            "def kernel(tab, c0, c1, px, py, pz, i0, i1, inv, out):",
-            # slices: a loop over range(i0, i1) did not vectorise (2.5x slower)
-            "    xs = px[i0:i1]", "    ys = py[i0:i1]", "    zs = pz[i0:i1]", "    m = xs.shape[0]",
-            "    for c in range(c0, c0 + 1):" if dist else "    for c in range(c0, c1):"]
-    pre = []
-    near_flags, cap_flags = [], []
-    for j, s in enumerate(slots):
-        o = s.offset
-        pre += [f"R{j}_{a}{b} = tab[c, {o + 3 * a + b}]" for a in range(3) for b in range(3)]
-        pre += [f"T{j}{a} = tab[c, {o + 9 + k}]" for k, a in enumerate("xyz")]
-        o += 12
-        if s.array:
-            pre += [f"D{j}{a} = tab[c, {o + k}]" for k, a in enumerate("xyz")]
-            pre += [f"S{j} = tab[c, {o + 3}]", f"L{j} = tab[c, {o + 4}] - F(1.0)",
-                    f"DD{j} = F(1.0) / max(D{j}x * D{j}x + D{j}y * D{j}y + D{j}z * D{j}z, EPS)"]
-            near_flags.append(f"tab[c, {o + 5}] > F(0.5)")
-            o += 6
-        ps = [f"P{j}_{k}" for k in range(len(LAYOUT[s.kind]))]
-        pre += [f"{v} = tab[c, {o + k}]" for k, v in enumerate(ps)]
-        o += len(ps)
-        if s.kind == "cone":
-            pre.append(f"IH = F(1.0) / max(({ps[1]} - {ps[0]}) * ({ps[1]} - {ps[0]}) + {ps[2]} * {ps[2]}, EPS)")
-        if s.kind in CAPPED:
-            pre.append(f"C{j} = {ps[-1]} > F(0.5)")
-            cap_flags.append(f"C{j}")
-        act = "True" if s.always else f"tab[c, {o}] > F(0.5)"
-        if s.array:
-            act = f"({act}) and L{j} >= S{j}"
-        pre.append(f"A{j} = {act}")
-    pre.append("NEAR = " + (" and ".join(f"({f})" for f in near_flags) if near_flags else "True"))
-    pre.append("CAPS = " + (" or ".join(cap_flags) if cap_flags else "False"))
-
-    def part_code(j: int, s: Slot, near: bool, caps: bool) -> list[str]:
-        ps = [f"P{j}_{k}" for k in range(len(LAYOUT[s.kind]))]
-
-        def one(shift: str) -> list[str]:
-            code = [f"qx = x - T{j}x", f"qy = y - T{j}y", f"qz = z - T{j}z"]
-            if s.array:
-                code += [f"k = min(max(K{j}{shift}, S{j}), L{j})",
-                         f"qx = qx - k * D{j}x", f"qy = qy - k * D{j}y", f"qz = qz - k * D{j}z"]
-            code += _local(j, "q") + _dist(s.kind, "dj", ps, f"C{j}" if caps and s.kind in CAPPED else None)
-            return code + [f"d2 = min(d2, dj if A{j} else FAR)"]
-        code = []
-        if s.array:
-            # the nearest instance, clamped to the loop's range before its neighbours are taken
-            code.append(f"K{j} = min(max(np.floor(((x - T{j}x) * D{j}x + (y - T{j}y) * D{j}y + (z - T{j}z) * D{j}z)"
-                        f" * DD{j} + F(0.5)), S{j}), L{j})")
-        code += one("")
-        if s.array and not near:
-            code += one(" - F(1.0)") + one(" + F(1.0)")
-        return code
-
-    def loop(near: bool, caps: bool) -> list[str]:
-        code = ["acc = F(0.0)", "for ip in range(m):", "    x = xs[ip]", "    y = ys[ip]", "    z = zs[ip]",
-                "    d2 = FAR"]
-        for j, s in enumerate(slots):
-            code += ["    " + ln for ln in part_code(j, s, near, caps)]
-        if dist:
-            return code + ["    out[ip] = d2"]
-        return code + ["    acc += F(1.0) - _exp(-d2 * inv)", "out[c] = acc"]
-
-    versions = [(n, c) for n in ((True, False) if near_flags else (True,))
-                for c in ((False, True) if cap_flags else (False,))]
-    body = list(pre)
-    for i, (n, c) in enumerate(versions):
-        cond = " and ".join(([("NEAR" if n else "not NEAR")] if near_flags else []) +
-                            ([("CAPS" if c else "not CAPS")] if cap_flags else [])) or "True"
-        body.append(("if " if i == 0 else "elif ") + cond + ":")
-        body += ["    " + ln for ln in loop(n, c)]
-    return "\n".join(head + ["        " + ln for ln in body]) + "\n"
 
 
 def _cache_dir() -> Path | None:
