@@ -78,6 +78,18 @@ class Native:
                     self.failed = f"{type(e).__name__}: {e}"
             return self._kernels.get(key)
 
+    def table(self, thetas, s2, rho, n) -> tuple[np.ndarray, np.ndarray]:
+        """(part table (S, L), terms of theta alone (S,)) for the rows of thetas, evaluated on a
+        batch padded to a power of two (a multiple of 64 above 64; the first row repeated): the
+        polish, the moves and the search ask for 1, 2, 5, 13, 96 ... candidates, and each new
+        batch size cost a trace and a compile (~0.15 s a fit)."""
+        S = len(thetas)
+        m = 1 << max(S - 1, 0).bit_length() if S <= 64 else 64 * -(-S // 64)
+        if m > S:
+            thetas = np.concatenate([thetas, np.repeat(thetas[:1], m - S, axis=0)])
+        tab, extra = self._table(thetas, float(s2), float(rho), float(n))
+        return np.asarray(tab)[:S], np.asarray(extra)[:S]
+
     def preload(self) -> threading.Thread:
         """Load (or compile) the fit's kernels in a thread, while the cloud's noise is measured:
         numba's import and the cached machine code take ~0.8 s of a fresh process. The calls
@@ -99,7 +111,7 @@ class Native:
         out = np.empty(n)
         if n == 0:
             return out
-        tab, _ = self._table(np.asarray(theta, float)[None], 1.0, 0.0, float(n))
+        tab, _ = self.table(np.asarray(theta, float)[None], 1.0, 0.0, n)
         tab = np.ascontiguousarray(np.asarray(tab, np.float64))
         px, py, pz = self._soa(points, True)
         cuts = np.linspace(0, n, THREADS + 1).astype(int) if THREADS > 1 and n >= 8192 * THREADS else np.array([0, n])
@@ -131,7 +143,7 @@ class Native:
         if len(thetas) == 0:
             return np.zeros(0)
         ft = np.float64 if double else np.float32
-        tab, extra = self._table(thetas, float(s2), float(rho), float(len(points)))
+        tab, extra = self.table(thetas, s2, rho, len(points))
         tab = np.ascontiguousarray(np.asarray(tab, ft))
         px, py, pz = self._soa(points, double)
         inv, S, n = ft(1.0 / float(s2)), len(thetas), len(points)
