@@ -49,7 +49,7 @@ from objective_speed import median_time  # noqa: E402
 from genfit.cloud import Cloud  # noqa: E402
 from genfit.compiler.lower import compile_problem  # noqa: E402
 from genfit.fit.grid import CellGrid  # noqa: E402
-from genfit.fit.objective import make_objective  # noqa: E402
+from genfit.fit.objective import make_objective, native_of  # noqa: E402
 from genfit.fit.pool import dist_fn  # noqa: E402
 from genfit.fit.run import FitConfig, fit  # noqa: E402
 from genfit.jaxcfg import jnp  # noqa: E402
@@ -86,9 +86,9 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
     Pn, wn = jnp.asarray(near), jnp.ones(len(near))
     culled = median_time(lambda: float(obj.kernel_value(theta, Pn, s2, wn)) + (len(pts) - len(near)), repeat)
     # the native kernels (compiler.native, float64 as the polish runs them), what `value` calls
-    nat_full = median_time(lambda: obj.value(theta, pts, s2), repeat) if pb.native() else float("nan")
+    nat_full = median_time(lambda: obj.value(theta, pts, s2), repeat) if native_of(pb) else float("nan")
     nat_near = median_time(lambda: obj.value(theta, near, s2) + (len(pts) - len(near)), repeat) \
-        if pb.native() else float("nan")
+        if native_of(pb) else float("nan")
     ref = median_time(lambda: _numpy_row(pts, a, b, s2), repeat)
     v_full = float(obj.kernel_value(theta, P, s2, w))
     t0 = time.perf_counter()

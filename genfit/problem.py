@@ -165,7 +165,7 @@ class FitProblem:
     template: Callable | None = None  # (theta, n) -> (samples (m, 3), area weights (m,)), JAX: model-to-data
     feet: Callable | None = None  # (theta, points) -> (n_patches, n, 2) closest-point parameters on B-spline patches
     sqdistance_warm: Callable | None = None  # (theta, points, feet) -> (n,): sqdistance from those feet
-    native: Callable | None = None  # () -> compiler.native.Native or None: the search's objective as a native kernel
+    native: Callable | None = None  # terms -> compiler.native.Native or None (fit.objective.native_of)
     meta: dict[str, Any] = field(default_factory=dict)
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 

@@ -10,7 +10,7 @@ from conftest import scan_of
 
 from genfit.compiler import native
 from genfit.compiler.lower import compile_problem
-from genfit.fit.objective import make_objective, sqdistances
+from genfit.fit.objective import make_objective, native_of, sqdistances
 from genfit.load import load_model
 from genfit.problem import ScanInfo
 
@@ -44,7 +44,7 @@ def test_native_values_equal_the_xla_objective(model):
     truth, sets = SCENES[model]
     pts = _points(model, truth)
     pb = compile_problem(load_model(model), ScanInfo.of(pts), sets=sets, origin=ScanInfo.of(pts).center)
-    nat = pb.native()
+    nat = native_of(pb)
     assert nat is not None and nat.kernel() is not None, nat and nat.failed
     obj = make_objective(pb)
     rel = pts - np.asarray(pb.origin)
@@ -98,7 +98,7 @@ def test_overlapping_and_inactive_row_instances_are_exact():
         v = np.array([float(pb.violation(t)) for t in th])   # `require` spacing >= 5 radius
         want = (1 - np.exp(-d2 / sigma ** 2)).sum(axis=1) + np.where(v > 0, len(pts) * (1 + v), 0.0)
         np.testing.assert_allclose(got, want, rtol=2e-5, atol=2e-3)
-    nat = pb.native()
+    nat = native_of(pb)
     tab, _ = nat._table(th, 0.01, 0.0, float(len(pts)))
     near = np.asarray(tab)[:, 12 + 5]  # the nearest-only flag of the row's slot
     assert list(near) == [0.0, 1.0, 1.0, 1.0]
@@ -106,16 +106,16 @@ def test_overlapping_and_inactive_row_instances_are_exact():
 
 def test_models_with_other_parts_stay_on_xla(monkeypatch):
     pb = compile_problem(load_model("stdlib:ridge"), ScanInfo((-5, -5, 0), (5, 5, 3)))
-    assert pb.native() is None
+    assert native_of(pb) is None
     monkeypatch.setenv("GENFIT_NATIVE", "0")
-    assert native.build(lambda t: [], None, None, (0, 0, 0), 1) is None
+    assert native.build(lambda t: [], None, (0, 0, 0), 1) is None
 
 
 def test_kernels_are_cached_by_structure(tmp_path, monkeypatch):
     monkeypatch.setenv("GENFIT_CACHE_DIR", str(tmp_path))
     pts = scan_of("stdlib:column_row", ROW, 2000, 0.01, 0.3, 4)
     pb = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts), sets=dict(base=[0.0], height=[2.0]))
-    nat = pb.native()
+    nat = native_of(pb)
     monkeypatch.setattr(native, "_LOADED", {})
     assert nat.kernel() is not None
     files = sorted(p.name for p in (tmp_path / "native").glob("k_*.py"))
@@ -123,7 +123,7 @@ def test_kernels_are_cached_by_structure(tmp_path, monkeypatch):
     # the same structure on another scan: the same source, so the same file and machine code
     pts2 = pts * 1.5 + 3.0
     pb2 = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts2), sets=dict(base=[0.0], height=[2.0]))
-    assert pb2.native().source == nat.source
+    assert native_of(pb2).source == nat.source
     monkeypatch.setenv("GENFIT_NO_CACHE", "1")
     monkeypatch.setattr(native, "_LOADED", {})
     assert native._load(nat.source) is not None

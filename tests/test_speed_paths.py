@@ -10,7 +10,7 @@ from conftest import scan_of
 import genfit.cloud as cloud_mod
 from genfit.cloud import bbox, estimate_noise
 from genfit.compiler.lower import compile_problem
-from genfit.fit.objective import make_objective, sigma_for_noise
+from genfit.fit.objective import make_objective, native_of, sigma_for_noise
 from genfit.fit.polish import newton, polish
 from genfit.load import load_model
 from genfit.problem import ScanInfo
@@ -97,7 +97,7 @@ def test_warm_up_compiles_what_the_polish_then_calls():
     warm.thread.join(timeout=120)
     assert not warm.thread.is_alive()
     warm.stop()
-    nat = pb.native()  # with native kernels (compiler.native) value and gradient do not run on XLA
+    nat = native_of(pb)  # with native kernels (compiler.native) value and gradient do not run on XLA
     kernels = ([] if nat is not None else [obj._block, obj._block_grad, pb.sqdistance, pb.distance]) + \
         [obj._curv[0], _moments(pb.sqdistance)]
     before = [k._cache_size() for k in kernels]

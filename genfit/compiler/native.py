@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
-import math
 import os
 import sys
 import tempfile
@@ -54,17 +53,23 @@ def enabled() -> bool:
 
 
 class Native:
-    """values(thetas, points, s2, rho) of the robust objective, as Objective.values(single=True).
+    """The robust objective's sums (values, value_and_grad) and the points' distances
+    (sqdistances) for one problem.
 
-    table: thetas (S, dim) float64, s2, rho, n -> ((S, L) float32 part table, (S,) float64 terms
-    of theta alone: the area prior and the `require` penalty, as fit.objective's block)."""
+    table: thetas (S, dim), s2, rho, n -> ((S, L) part table, (S,) the objective's terms of theta
+    alone: fit.objective.robust_terms)."""
 
-    def __init__(self, slots: tuple[Slot, ...], table, source: str):
-        self.slots, self._table, self.source = slots, table, source
+    def __init__(self, slots: tuple[Slot, ...], table):
+        self.slots, self._table = slots, table
         self._kernels: dict[tuple, object] = {}
         self.failed: str | None = None  # why a kernel could not be built (the fit stays on XLA)
         self._lock = threading.Lock()
         self._pts: dict[bool, tuple] = {}
+
+    @property
+    def source(self) -> str:
+        """The search's kernel source (float32 sums)."""
+        return source(self.slots, False)
 
     def kernel(self, double: bool = False, dist: bool = False):
         """The compiled kernel (float64 or float32; robust sums or, dist, squared distances), or
@@ -113,14 +118,8 @@ class Native:
             return out
         tab, _ = self.table(np.asarray(theta, float)[None], 1.0, 0.0, n)
         tab = np.ascontiguousarray(np.asarray(tab, np.float64))
-        px, py, pz = self._soa(points, True)
         cuts = np.linspace(0, n, THREADS + 1).astype(int) if THREADS > 1 and n >= 8192 * THREADS else np.array([0, n])
-        jobs = [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
-        rest = [_pool().submit(kern, tab, 0, 1, px, py, pz, a, b, 1.0, out[a:b]) for a, b in jobs[1:]]
-        a, b = jobs[0]
-        kern(tab, 0, 1, px, py, pz, a, b, 1.0, out[a:b])
-        for f in rest:
-            f.result()
+        _run(kern, tab, self._soa(points, True), 1.0, [(0, 1, int(a), int(b), out[a:b]) for a, b in zip(cuts[:-1], cuts[1:])])
         return out
 
     def _soa(self, points, double: bool):
@@ -145,7 +144,6 @@ class Native:
         ft = np.float64 if double else np.float32
         tab, extra = self.table(thetas, s2, rho, len(points))
         tab = np.ascontiguousarray(np.asarray(tab, ft))
-        px, py, pz = self._soa(points, double)
         inv, S, n = ft(1.0 / float(s2)), len(thetas), len(points)
         if THREADS > 1 and S >= 2 * THREADS:  # contiguous shares of the candidates, the first scored here
             out = np.zeros((1, S))
@@ -158,11 +156,7 @@ class Native:
         else:
             out = np.zeros((1, S))
             jobs = [(0, S, 0, n, out[0])]
-        rest = [_pool().submit(kern, tab, c0, c1, px, py, pz, i0, i1, inv, o) for c0, c1, i0, i1, o in jobs[1:]]
-        c0, c1, i0, i1, o = jobs[0]
-        kern(tab, c0, c1, px, py, pz, i0, i1, inv, o)
-        for f in rest:
-            f.result()
+        _run(kern, tab, self._soa(points, double), inv, jobs)
         return out.sum(axis=0) + np.asarray(extra, float)
 
     def value_and_grad(self, theta, points, s2, rho=0.0, h: float = 1e-6):
@@ -179,10 +173,20 @@ class Native:
         return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
 
 
-def build(fast_parts, area, violation, origin, dim: int) -> Native | None:
+def _run(kern, tab, pts, inv, jobs) -> None:
+    """kern over jobs (c0, c1, i0, i1, out): the first in this thread, the others in the pool."""
+    rest = [_pool().submit(kern, tab, c0, c1, *pts, i0, i1, inv, o) for c0, c1, i0, i1, o in jobs[1:]]
+    c0, c1, i0, i1, o = jobs[0]
+    kern(tab, c0, c1, *pts, i0, i1, inv, o)
+    for f in rest:
+        f.result()
+
+
+def build(fast_parts, terms, origin, dim: int) -> Native | None:
     """The Native of a problem, or None where its parts are not all native kinds.
     fast_parts: theta -> the evaluator's parts with translational loops as PartArrays (traceable);
-    area, violation: theta -> scalars (traceable); origin: the points' origin in the cloud's frame."""
+    terms: theta, s2, rho, n -> the objective's terms of theta alone (traceable); origin: the
+    points' origin in the cloud's frame."""
     if not enabled() or importlib.util.find_spec("numba") is None:
         return None
     slots: list[Slot] = []
@@ -219,12 +223,8 @@ def build(fast_parts, area, violation, origin, dim: int) -> Native | None:
         return None
 
     def table(thetas, s2, rho, n):
-        def one(theta):
-            v = violation(theta)
-            prior = rho * np.sqrt(math.pi) * jnp.sqrt(s2) * area(theta)
-            return row(theta), prior + jnp.where(v > 0, n * (1 + v), 0.0)
-        return jax.vmap(one)(thetas)
-    return Native(structure, jax.jit(table), source(structure, False))
+        return jax.vmap(lambda theta: (row(theta), terms(theta, s2, rho, n)))(thetas)
+    return Native(structure, jax.jit(table))
 
 
 class _Unsupported(Exception):

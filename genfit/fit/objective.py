@@ -84,7 +84,7 @@ class Objective:
     _batch: Callable
     _curv: tuple | None = None   # (points' part, prior's part), see _curvature
     warmed: bool = False         # its polish programs compiled ahead (fit.warm)
-    native: Callable | None = None  # () -> compiler.native.Native or None, for `values(single=True)`
+    native: Callable | None = None  # the problem's `native` (native_of): value, values, value_and_grad
 
     def _shares(self, f, theta, points, s2, rho):
         """f over the blocks of points; the terms of theta alone are counted with the first."""
@@ -93,7 +93,7 @@ class Objective:
                 for i, (blk, w) in enumerate(blocks(points))]
 
     def _nat(self):
-        return self.native() if self.native is not None else None
+        return self.native(robust_terms) if self.native is not None else None
 
     def value(self, theta, points, s2, rho=0.0):
         nat = self._nat()
@@ -183,10 +183,22 @@ def over_blocks(f, points: np.ndarray) -> np.ndarray:
     return out[0] if len(out) == 1 else np.concatenate(out)
 
 
+def robust_terms(violation, area, s2, rho, n):
+    """The robust objective's terms of theta alone, from its `require` violation and surface
+    area: the area prior rho sqrt(pi) sigma A, and n (1 + v) for a violated `require` (worse than
+    explaining no point at all); the XLA blocks and the native kernels' table both add these."""
+    return rho * math.sqrt(math.pi) * jnp.sqrt(s2) * area + jnp.where(violation > 0, n * (1 + violation), 0.0)
+
+
+def native_of(problem: FitProblem):
+    """The problem's native kernels (compiler.native) for the robust objective, or None."""
+    return problem.native(robust_terms) if problem.native is not None else None
+
+
 def sqdistances(problem: FitProblem, theta, points: np.ndarray) -> np.ndarray:
     """(n,) squared distances of the points to the model at theta, float64: the problem's native
     kernel where it has one (compiler.native), else its XLA distance over `blocks`."""
-    nat = problem.native() if problem.native is not None else None
+    nat = native_of(problem)
     d2 = nat.sqdistances(theta, points) if nat is not None else None
     return d2 if d2 is not None else over_blocks(lambda q: problem.sqdistance(theta, q), points)
 
@@ -260,10 +272,7 @@ def _objective(sq, violation, area_fn, dim: int, kind: str, native=None) -> Obje
 
     if kind == "robust":
         def block(theta, points, s2, w, rho, n, first):
-            # a violated `require` is worse than explaining no point at all
-            v = viol(theta)
-            prior = rho * math.sqrt(math.pi) * jnp.sqrt(s2) * area(theta)
-            return robust_sum(sq(theta, points), s2, w) + first * (prior + jnp.where(v > 0, n * (1 + v), 0.0))
+            return robust_sum(sq(theta, points), s2, w) + first * robust_terms(viol(theta), area(theta), s2, rho, n)
     elif kind == "lsq":
         def block(theta, points, s2, w, rho, n, first):
             v = viol(theta)

@@ -11,7 +11,7 @@ import numpy as np
 from genfit.cloud import Cloud, estimate_noise
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import (background_density, batch_violation, box_volume, make_objective,
-                                  sigma_for_noise, single_ok, sqdistances)
+                                  native_of, sigma_for_noise, single_ok, sqdistances)
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
@@ -233,7 +233,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     if len(points) < max(10, problem.spec.dim + 1):
         raise InputError(f"only {len(points)} points: too few to fit {problem.spec.dim} parameters",
                          file=cloud.path)
-    nat = problem.native() if problem.native is not None and cfg.objective == "robust" else None
+    nat = native_of(problem) if cfg.objective == "robust" else None
     if nat is not None:
         nat.preload()
     eps, eps_src = noise_level(points, cfg, rng)

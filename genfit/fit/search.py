@@ -2,9 +2,8 @@
 parameters included), annealing sigma from coarse to fine and carrying the population along."""
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
+
 from genfit.fit.de import evolve
 from genfit.fit.objective import Objective
 
@@ -49,10 +48,8 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
         def func(x):  # x: (S, dim), a whole generation
             return obj.values(x, points, s2, rho, single=single)
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = engine(func, blo, bhi, np.clip(pop, blo, bhi), gens, rng, integrality,
-                         mutation=(0.5, 1.0), recombination=0.7)
+        res = engine(func, blo, bhi, np.clip(pop, blo, bhi), gens, rng, integrality,
+                     mutation=(0.5, 1.0), recombination=0.7)
         return improved(sigma, res)
 
     for k, sigma in enumerate(sigmas):

@@ -16,7 +16,7 @@ import weakref
 
 import numpy as np
 
-from genfit.fit.objective import BLOCKS, Objective, block_size, distances, over_blocks
+from genfit.fit.objective import BLOCKS, Objective, block_size, distances, native_of, over_blocks
 from genfit.problem import FitProblem
 
 
@@ -32,7 +32,7 @@ def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: f
         yield lambda pts=pts: obj.value(theta, pts, s2, rho)
         yield lambda pts=pts: obj.value_and_grad(theta, pts, s2, rho)
     yield lambda: distances(problem, theta, big)  # the native kernel's, else XLA's sqdistance
-    if problem.native is None or problem.native() is None:
+    if native_of(problem) is None:
         yield lambda: over_blocks(lambda q: problem.distance(theta, q), big)
     if problem.area is not None:
         yield lambda: problem.area(theta)
