@@ -14,36 +14,16 @@ the pose through the surface point alone.
 """
 from __future__ import annotations
 
-import re
 from functools import lru_cache
 
 import numpy as np
 
+from genfit.compiler.kinds import is_bspline, kind_name, knots, parse_kind  # noqa: F401 (bspline.knots ...)
 from genfit.jaxcfg import jax, jnp
 
-_KIND = re.compile(r"^bspline\[(\d+),(\d+),(\d+),(\d+)\]$")
 GRID_PER_SPAN = 8       # tessellation samples per knot span (start points of the closest-point search)
 NEWTON_STEPS = 5
 _EPS = 1e-24
-
-
-def kind_name(du: int, dv: int, nu: int, nv: int) -> str:
-    return f"bspline[{du},{dv},{nu},{nv}]"
-
-
-def parse_kind(kind: str) -> tuple[int, int, int, int] | None:
-    m = _KIND.match(kind)
-    return tuple(int(g) for g in m.groups()) if m else None
-
-
-def is_bspline(kind: str) -> bool:
-    return kind.startswith("bspline[")
-
-
-def knots(n: int, d: int) -> np.ndarray:
-    """Clamped uniform knot vector of n control points and degree d on [0, 1]."""
-    inner = np.arange(1, n - d) / (n - d)
-    return np.concatenate([np.zeros(d + 1), inner, np.ones(d + 1)])
 
 
 def basis(u, t: np.ndarray, d: int, xp=jnp):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from genfit.compiler.canonical import from_json
-from genfit.compiler.sdf import LAYOUT
+from genfit.compiler.kinds import LAYOUT
 
 
 def _local_shape(kind: str, v: dict, plane_size: float):

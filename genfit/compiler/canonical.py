@@ -9,8 +9,7 @@ import math
 import numpy as np
 
 from genfit.compiler import mesh
-from genfit.compiler.bspline import is_bspline, kind_name, knots, parse_kind
-from genfit.compiler.sdf import LAYOUT
+from genfit.compiler.kinds import LAYOUT, is_bspline, kind_name, knots, parse_kind
 
 
 def _l(v) -> list[float]:

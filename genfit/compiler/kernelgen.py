@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from genfit.compiler.sdf import LAYOUT
+from genfit.compiler.kinds import LAYOUT
 
 VERSION = 6  # of the generated code: part of the cache key
 KINDS = ("plane", "rectangle", "disc", "box", "cylinder", "cone", "sphere", "torus")

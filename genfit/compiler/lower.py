@@ -10,7 +10,7 @@ import numpy as np
 from genfit.compiler.canonical import to_json
 from genfit.compiler import frames
 from genfit.compiler import bspline
-from genfit.compiler.bspline import is_bspline
+from genfit.compiler.kinds import is_bspline
 from genfit.compiler.evaluate import Evaluator, PartArray, PartInst, Transform
 from genfit.compiler.spec import _int_ranges, build_spec
 from genfit.jaxcfg import jax, jnp

@@ -22,7 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from genfit.jaxcfg import jax, jnp
+
+
+def _jax():
+    """jax and jax.numpy, imported on first use: the exporters read meshes (canonical primitives)
+    without the evaluator, and a CAD export's process need not pay jax's import (~0.8 s)."""
+    from genfit.jaxcfg import jax, jnp
+    return jax, jnp
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
 K = 8                   # candidate triangles per point
@@ -162,6 +168,8 @@ def candidates_np(kind: str, q: np.ndarray) -> np.ndarray:
 def _tri_sq(q, A, B, C):
     """Squared distance from q (..., 3) to triangles (..., 3) each: the plane inside the triangle,
     else the nearest of its three edges."""
+    _, jnp = _jax()
+
     def seg(p, a, b):
         ab = b - a
         t = jnp.clip(jnp.sum((p - a) * ab, -1) / jnp.maximum(jnp.sum(ab * ab, -1), 1e-300), 0.0, 1.0)
@@ -182,6 +190,7 @@ def _tri_sq(q, A, B, C):
 
 def _candidate_sq(tri, q, cand):
     """(n, K) squared distances from q (n, 3) to its candidate triangles cand (n, K) of tri."""
+    jax, jnp = _jax()
     T = jnp.asarray(tri)[cand]  # (n, K, 3, 3)
     return _tri_sq(q[:, None, :], T[:, :, 0], T[:, :, 1], T[:, :, 2])
 
@@ -192,6 +201,7 @@ def kernel_warm(kind: str):
     tri = get(kind).tri  # numpy: a constant of each program that uses it
 
     def f(p, q, cand):
+        _, jnp = _jax()
         return jnp.min(_candidate_sq(tri, q, cand), axis=1)
     return f
 
@@ -200,6 +210,7 @@ def kernel_warm(kind: str):
 def feet(kind: str):
     """(p, q) -> (n, K) candidate triangles (a host callback; not differentiated)."""
     def f(p, q):
+        jax, jnp = _jax()
         q = jax.lax.stop_gradient(q)
         shape = jax.ShapeDtypeStruct((q.shape[0], K), jnp.int32)
         return jax.pure_callback(lambda x: candidates_np(kind, x).astype(np.int32), shape, q,
@@ -218,6 +229,7 @@ def kernel(kind: str):
 
 
 def area_fn(kind: str):
+    jax, jnp = _jax()
     a = get(kind).area
     return lambda p: jnp.asarray(a)
 
@@ -236,6 +248,7 @@ def _template_table(kind: str, n: int):
 
 def template_samples(kind: str, n: int):
     """n fixed area-weighted samples (local frame) and their weights (area / n each)."""
+    jax, jnp = _jax()
     pts, w = _template_table(kind, n)
     return jnp.asarray(pts), jnp.asarray(w)
 
@@ -250,6 +263,7 @@ def sample(kind: str, m: int, rng) -> tuple[np.ndarray, np.ndarray]:
 def inside(kind: str, q: np.ndarray) -> np.ndarray:
     """Points behind their nearest triangle (against its normal): inside a consistently wound,
     outward-facing mesh."""
+    jax, jnp = _jax()
     md = get(kind)
     cand = candidates_np(kind, q)
     d2 = np.asarray(_candidate_sq(md.tri, jnp.asarray(q), cand))

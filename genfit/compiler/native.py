@@ -31,7 +31,7 @@ import numpy as np
 
 from genfit.compiler.evaluate import PartArray
 from genfit.compiler.kernelgen import KINDS, Slot, source
-from genfit.compiler.sdf import LAYOUT
+from genfit.compiler.kinds import LAYOUT
 from genfit.jaxcfg import jax, jnp
 
 _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, from its packed parameters
@@ -39,6 +39,7 @@ _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, fro
     "sphere": lambda p: p[0], "torus": lambda p: p[0] + p[1],
 }
 THREADS = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 8))
+BATCH = 64  # rows of the part table per call of its jitted program (one shape: one trace per problem)
 _POOL: list = []  # the threads that score the other shares of a generation (the caller scores the first)
 
 
@@ -84,16 +85,19 @@ class Native:
             return self._kernels.get(key)
 
     def table(self, thetas, s2, rho, n) -> tuple[np.ndarray, np.ndarray]:
-        """(part table (S, L), terms of theta alone (S,)) for the rows of thetas, evaluated on a
-        batch padded to a power of two (a multiple of 64 above 64; the first row repeated): the
-        polish, the moves and the search ask for 1, 2, 5, 13, 96 ... candidates, and each new
-        batch size cost a trace and a compile (~0.15 s a fit)."""
+        """(part table (S, L), terms of theta alone (S,)) for the rows of thetas, evaluated in
+        batches of one size, BATCH (the last padded with its first row): the polish, the moves and
+        the search ask for 1, 2, 5, 13, 96 ... candidates, and each new batch size cost a trace,
+        a lowering and a compile (0.2-0.35 s each, ~1.5 s of a fresh process's fit when sizes
+        were rounded to powers of two). A batch of 64 costs ~0.1 ms."""
         S = len(thetas)
-        m = 1 << max(S - 1, 0).bit_length() if S <= 64 else 64 * -(-S // 64)
+        m = BATCH * max(1, -(-S // BATCH))
         if m > S:
             thetas = np.concatenate([thetas, np.repeat(thetas[:1], m - S, axis=0)])
-        tab, extra = self._table(thetas, float(s2), float(rho), float(n))
-        return np.asarray(tab)[:S], np.asarray(extra)[:S]
+        parts = [self._table(thetas[i:i + BATCH], float(s2), float(rho), float(n)) for i in range(0, m, BATCH)]
+        tab = np.concatenate([np.asarray(t) for t, _ in parts]) if len(parts) > 1 else np.asarray(parts[0][0])
+        extra = np.concatenate([np.asarray(e) for _, e in parts]) if len(parts) > 1 else np.asarray(parts[0][1])
+        return tab[:S], extra[:S]
 
     def preload(self) -> threading.Thread:
         """Load (or compile) the fit's kernels in a thread, while the cloud's noise is measured:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from genfit.compiler import bspline, mesh
-from genfit.compiler.sdf import LAYOUT
+from genfit.compiler.kinds import LAYOUT
 
 
 def _area(kind: str, v: dict, plane_size: float) -> float:

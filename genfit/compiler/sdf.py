@@ -1,6 +1,6 @@
 """Squared unsigned distance from local points to each primitive's surface (JAX).
 
-Each kernel takes the packed parameter vector of its kind (see LAYOUT) and points `q : (n, 3)`
+Each kernel takes the packed parameter vector of its kind (see compiler.kinds.LAYOUT) and points `q : (n, 3)`
 already in the primitive's local frame, and returns `(n,)` squared distances in m^2. Working with
 squares keeps the objective smooth where the distance is zero.
 """
@@ -9,11 +9,6 @@ from __future__ import annotations
 from genfit.compiler import bspline, mesh
 from genfit.jaxcfg import jnp
 
-LAYOUT = {
-    "plane": (), "rectangle": ("sx", "sy"), "disc": ("radius",), "box": ("sx", "sy", "sz"),
-    "cylinder": ("radius", "height", "caps"), "cone": ("radius", "top", "height", "caps"),
-    "sphere": ("radius",), "torus": ("major", "minor"),
-}
 
 _EPS = 1e-24
 
