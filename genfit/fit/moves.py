@@ -9,12 +9,13 @@ model's own rule. Moves are kept while they lower the objective.
 """
 from __future__ import annotations
 
+import functools
 import re
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from genfit.jaxcfg import jnp
+from genfit.jaxcfg import jax, jnp
 
 _INDEX = re.compile(r"^(.*)\[(\d+)\]$")
 
@@ -36,19 +37,25 @@ def _pairs(labels: list[str], new_index, family: str | None = None) -> tuple[np.
     return np.asarray(a, int), np.asarray(b, int)
 
 
-def _frames_jacobian(frames, theta: np.ndarray, cols: np.ndarray) -> np.ndarray:
+@functools.lru_cache(maxsize=32)
+def _batched(frames):
+    """thetas (S, dim) -> (S, n_parts, 3) part origins: `frames` vmapped, jitted once per problem.
+    Its trace reuses the model's (frames calls the traced evaluation); a jitted jacfwd cost a
+    trace of its own in every fresh process (0.7 s for a column row, more for a stairway)."""
+    return jax.jit(jax.vmap(lambda theta: frames(theta)[0]))
+
+
+def frames_jacobian(frames, theta: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """(n_parts, 3, len(cols)) derivatives of the part origins in the parameters `cols`, by
-    central differences of the jitted `frames`: exact for a row's origins (linear in its
-    parameters), to ~1e-12 for a rotated one; a jitted jacfwd cost its trace in every fresh
-    process (0.7 s for a column row, more for a stairway)."""
-    out = []
-    for j in cols:
-        h = 1e-6 * max(1.0, abs(float(theta[j])))
-        up, dn = theta.copy(), theta.copy()
-        up[j] += h
-        dn[j] -= h
-        out.append((np.asarray(frames(up)[0], float) - np.asarray(frames(dn)[0], float)) / (2 * h))
-    return np.stack(out, axis=-1)
+    central differences of `frames`, all steps in one batched call (one call per step cost
+    ~0.15 ms each, 1.2 s of the 2M-point temple's extraction): exact for a row's origins (linear
+    in its parameters), to ~1e-12 for a rotated one."""
+    h = 1e-6 * np.maximum(1.0, np.abs(theta[cols]))
+    steps = np.zeros((len(cols), len(theta)))
+    steps[np.arange(len(cols)), cols] = h
+    t = np.asarray(_batched(frames)(np.vstack([theta + steps, theta - steps])), float)
+    k = len(cols)
+    return np.moveaxis((t[:k] - t[k:]) / (2 * h[:, None, None]), 0, -1)
 
 
 class IntegerMoves:
@@ -118,7 +125,7 @@ class IntegerMoves:
         def jac(u):
             th = cand.copy()
             th[cont] = u
-            return _frames_jacobian(self.frames, th, cont)[b].reshape(-1, len(cont))
+            return frames_jacobian(self.frames, th, cont)[b].reshape(-1, len(cont))
 
         u0 = np.clip(cand[cont], lo, hi)
         try:
