@@ -30,6 +30,9 @@ POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
 HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
 HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
+GIVE_UP_RULE = ("--instances auto: a search none of whose best distinct members explains more points of its "
+                "subsample than c + 5 sqrt(c), c what chance would put within 2.5 of its last sigma, is not "
+                "polished; its best is judged as it is (a real object's candidate holds several times c already)")
 
 @dataclass
 class FitConfig:
@@ -74,11 +77,14 @@ def _near(problem: FitProblem, theta, points, cut: float) -> np.ndarray:
 
 
 def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig, rng,
-            grid: CellGrid | None = None, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
+            grid: CellGrid | None = None, bounds: tuple[np.ndarray, np.ndarray] | None = None,
+            give_up: bool = False) -> dict:
     """One instance: DE with annealed sigma on a subsample, then polish of the best distinct members.
     grid: `points` bucketed (fit.grid), for the passes over all of them. bounds: (lo, hi) within
     the problem's own for the global search alone (fit.auto.sibling_bounds); the polish ranges
-    over the problem's bounds, so a size the data want outside the narrowed range gets there."""
+    over the problem's bounds, so a size the data want outside the narrowed range gets there.
+    give_up: where the search found nothing (GIVE_UP_RULE), its best is returned unpolished
+    (run["unpolished"]): --instances auto's last searches, whose polish cost 2-3x a real row's."""
     obj = make_objective(problem, cfg.objective)
     lo, hi = problem.spec.bounds()
     slo, shi = bounds if bounds is not None else (lo, hi)
@@ -127,6 +133,19 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
                             single=cfg.objective == "robust" and single_ok(sub, de_sched[-1]), improve=improve)
     s2_de = de_sched[-1] ** 2
     t1 = time.perf_counter()
+    if give_up and _found_nothing(problem, distinct(pop, en, lo, hi, cfg.candidates), sub, de_sched[-1]):
+        best = pop[0]
+        if grid is not None:
+            nr = grid.near(_dist(problem, best), 6 * sigma_f)
+            best_v = float(obj.value(best, nr.points, sigma_f ** 2, len(points) / vol)) + nr.n_far
+        else:
+            near = _near(problem, best, points, 6 * sigma_f)
+            best_v = float(obj.value(best, near, sigma_f ** 2, len(points) / vol)) + len(points) - len(near)
+        if warm is not None:
+            warm.stop()
+        history.append({"stage": "gave up", "rule": GIVE_UP_RULE, "objective": best_v})
+        return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched, "search_s": t1 - t0,
+                "polish_s": time.perf_counter() - t1, "history": history, "unpolished": True}
     polish_sched = [s for s in sched if s <= de_sched[-1]]
     best, best_v = None, math.inf
     # candidates are polished and compared on a larger subsample; the winner alone on every point
@@ -174,6 +193,22 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,
             "search_s": t1 - t0, "polish_s": t2 - t1, "history": history}
+
+
+def _found_nothing(problem: FitProblem, cands: list[np.ndarray], sub: np.ndarray, sigma: float) -> bool:
+    """Whether none of the search's distinct best members explains more points of its subsample
+    than chance would put there (c, fit.auto.chance_inliers) and 5 Poisson deviations, c + 5
+    sqrt(c), within INLIER_SIGMAS of the search's own last sigma, where a rough candidate on a
+    real object already holds its points. On the 2M temple a real row's hold 10-12 c (3 columns:
+    239 points of 10,000 against c = 20), the last searches' 1.4-1.6 c (85 against 61, 39
+    against 25)."""
+    thr = INLIER_SIGMAS * sigma
+    for theta in cands:
+        n_in = int(np.count_nonzero(sqdistances(problem, theta, sub) < thr * thr))
+        c = chance_inliers(problem, theta, sub, thr)
+        if n_in >= c + 5 * math.sqrt(c):
+            return False
+    return bool(cands)
 
 
 def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasible, rho: float = 0.0,
@@ -243,6 +278,13 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     pool = Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS
                 and cfg.instances != 1)
     instances, runs, stop, planes_out, duplicates, restarts = [], [], None, [], [], []
+    auto, gave_up = cfg.instances == "auto", []
+
+    def search(remaining, bounds=None):
+        run = fit_one(problem, remaining, eps, cfg, rng, pool.grid, bounds=bounds, give_up=auto)
+        if run.get("unpolished"):
+            gave_up.append(idx)
+        return run
     for idx in range(n_max + MAX_DUPLICATES):
         if len(instances) >= n_max or len(duplicates) > MAX_DUPLICATES:
             break
@@ -250,7 +292,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
         _say(cfg, f"instance {idx}: {len(remaining)} points")
-        run = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
+        run = search(remaining)
         rejections = 0
         siblings = sibling_bounds(problem, [r["theta"] for r in runs])
         for k in range(cfg.restarts):
@@ -264,13 +306,12 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                 break
             _say(cfg, f"instance {idx}: {why}; searching again" +
                  (" with " + ", ".join(f"{n} {a:.4g}..{b:.4g}" for n, (a, b) in narrow[2].items()) if narrow else ""))
-            again = fit_one(problem, remaining, eps, cfg, rng, pool.grid, bounds=narrow[:2] if narrow else None)
+            again = search(remaining, narrow[:2] if narrow else None)
             restarts.append({"instance": idx, "why": why, "objective": run["value"], "again": again["value"],
                              **({"bounds": narrow[2]} if narrow else {})})
             run = again if again["value"] < run["value"] else run
         for attempt in range(MAX_PLANES_OUT + 1):
             thr = INLIER_SIGMAS * run["sigma"]
-            auto = cfg.instances == "auto"
             near, background = pool.inliers(problem, run["theta"], thr, background=auto)
             n_in = int(near.sum())
             chance = chance_inliers(problem, run["theta"], remaining, thr)
@@ -291,7 +332,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                      "scan, and once the planes are taken out too few points are left",
                                      file=cloud.path, hint="the scan may hold only planar structure; check --roi")
                 break
-            run = fit_one(problem, remaining, eps, cfg, rng, pool.grid)
+            run = search(remaining)
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
         if rejected:
@@ -339,4 +380,5 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                **({"duplicates": {"rule": DUPLICATE_RULE, "candidates": duplicates}}
                                   if duplicates else {}),
                                **({"restarts": {"rule": RESTART_RULE, "siblings": SIBLING_RULE, "searches": restarts}}
-                                  if restarts else {})})
+                                  if restarts else {}),
+                               **({"gave_up": {"rule": GIVE_UP_RULE, "instances": gave_up}} if gave_up else {})})
