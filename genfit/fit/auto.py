@@ -19,7 +19,7 @@ DOUBT_SHARE = 0.5    # a repeated part with under this share of its best sibling
 SIBLING_BAND = 1.25  # a search again may narrow a size to [min / 1.25, max * 1.25] of the instances found
 RESTART_RULE = ("a search's result is doubtful when --instances auto would reject it although it explains more points "
                 "than chance would put there, or when a repeated part holds under half the inliers of the best of "
-                "its name; it is searched for again (a new subsample and seed; at most twice, and not after two "
+                "its name; it is searched for again (a new subsample, twice as large, and seed; at most twice, and not after two "
                 "rejections in a row), and the result of lower objective is kept")
 SIBLING_RULE = (f"once instances have been found, the first search again ranges each size (a free length whose "
                 f"declaration does not read the scan: a radius, a rise) over [min / {SIBLING_BAND:g}, max x "

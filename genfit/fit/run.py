@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,6 +30,8 @@ POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
 HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
 HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
+RESTART_SUBSAMPLE = 2  # a search again sees this many times the subsample (a short row in the Theseus-like temple:
+                       # 2.7% of the points left, ~270 of 10,000 at the first search's)
 GIVE_UP_RULE = ("--instances auto: a search none of whose best distinct members explains more points of its "
                 "subsample than c + 5 sqrt(c), c what chance would put within 2.5 of its last sigma, is not "
                 "polished; its best is judged as it is (a real object's candidate holds several times c already)")
@@ -280,8 +282,9 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     instances, runs, stop, planes_out, duplicates, restarts = [], [], None, [], [], []
     auto, gave_up = cfg.instances == "auto", []
 
-    def search(remaining, bounds=None):
-        run = fit_one(problem, remaining, eps, cfg, rng, pool.grid, bounds=bounds, give_up=auto)
+    def search(remaining, bounds=None, again=False):
+        c = replace(cfg, subsample=RESTART_SUBSAMPLE * cfg.subsample) if again else cfg
+        run = fit_one(problem, remaining, eps, c, rng, pool.grid, bounds=bounds, give_up=auto)
         if run.get("unpolished"):
             gave_up.append(idx)
         return run
@@ -306,7 +309,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                 break
             _say(cfg, f"instance {idx}: {why}; searching again" +
                  (" with " + ", ".join(f"{n} {a:.4g}..{b:.4g}" for n, (a, b) in narrow[2].items()) if narrow else ""))
-            again = search(remaining, narrow[:2] if narrow else None)
+            again = search(remaining, narrow[:2] if narrow else None, again=True)
             restarts.append({"instance": idx, "why": why, "objective": run["value"], "again": again["value"],
                              **({"bounds": narrow[2]} if narrow else {})})
             run = again if again["value"] < run["value"] else run
