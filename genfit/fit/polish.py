@@ -32,6 +32,9 @@ def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
     return out, float(res.fun)
 
 
+SMALL_STEPS = 3  # newton stops after this many steps in a row that gain less than its tol
+
+
 def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo: np.ndarray,
            hi: np.ndarray, integrality: np.ndarray, rho: float = 0.0, max_iter: int = 30,
            tol: float = 1e-6) -> tuple[np.ndarray, float]:
@@ -48,7 +51,7 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
     x = np.array(theta, float)
     basis = np.eye(len(x))[free]
     f0 = float(obj.value(x, points, s2, rho))
-    lam = 1e-4
+    lam, small = 1e-4, 0
     for _ in range(max_iter):
         g, H, viol = obj.curvature(x, points, s2, basis, rho)
         if viol > 0 or not (np.isfinite(g).all() and np.isfinite(H).all()):
@@ -69,7 +72,11 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
                 lam = max(lam / 10, 1e-9)
                 break
             lam *= 10
-        # converged: no step lowers F, or a nearly undamped (Newton) step gains less than tol
-        if gained is None or (gained < tol and damped <= 1e-2):
+        # converged: no step lowers F, or a nearly undamped (Newton) step gains less than tol, or
+        # SMALL_STEPS damped ones in a row do (a parameter the objective does not see, such as a
+        # horizontal plane's azimuth, keeps the damping high: 27 iterations of no gain on the 2M
+        # temple's platform, 0.6 s)
+        small = small + 1 if gained is not None and gained < tol else 0
+        if gained is None or (gained < tol and damped <= 1e-2) or small >= SMALL_STEPS:
             break
     return x, f0
