@@ -15,9 +15,16 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 
+COLLAPSED = 1e-3  # a population within this share of every bound's range has converged
+
+
 def evolve(func, lo, hi, init, gens: int, rng: np.random.Generator, integrality=None,
-           mutation=(0.5, 1.0), recombination: float = 0.7) -> tuple[np.ndarray, np.ndarray]:
-    """Run `gens` generations from the population `init` (S, dim) within [lo, hi].
+           mutation=(0.5, 1.0), recombination: float = 0.7,
+           collapsed: float = COLLAPSED) -> tuple[np.ndarray, np.ndarray]:
+    """Run `gens` generations from the population `init` (S, dim) within [lo, hi], fewer once
+    every member lies within `collapsed` of every range of the others: its mutations are then as
+    small, and the polish that follows a search refines faster (an annealed search's last stages
+    start so: a third of a column row's generations had been spent there).
 
     func: (S, dim) -> (S,) energies. integrality: bool (dim,), integer components (rounded).
     Returns (population, energies), the population in parameter space, integers rounded."""
@@ -40,6 +47,8 @@ def evolve(func, lo, hi, init, gens: int, rng: np.random.Generator, integrality=
     energies = np.array(func(scale(pop)), float)  # a copy: func may return a read-only view
     rows = np.arange(S)
     for _ in range(gens):
+        if float((pop.max(axis=0) - pop.min(axis=0)).max()) < collapsed:
+            break
         best = pop[int(np.argmin(energies))]
         r1, r2 = _partners(S, rng)
         f = rng.uniform(*mutation) if isinstance(mutation, tuple) else float(mutation)
