@@ -28,6 +28,9 @@ def test_auto_finds_two_spheres_and_stops():
     stop = res.settings["auto_stop"]
     assert stop["instance"] == 2 and stop["inliers"] < 2 * stop["chance"] + 5 * np.sqrt(stop["chance"])
     assert [i.id for i in res.instances] == ["Sphere_0", "Sphere_1"]
+    # the searches after the two spheres found nothing and went unpolished (GIVE_UP_RULE); the
+    # spheres' own were polished
+    assert set(res.settings["gave_up"]["instances"]) == {2}
 
 
 def test_auto_on_pure_clutter_finds_nothing(tmp_path):

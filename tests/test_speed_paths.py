@@ -59,6 +59,51 @@ def test_newton_polish_reaches_the_lbfgs_optimum(model, truth, start):
     np.testing.assert_allclose(x_n, x_l, atol=2e-6)
 
 
+def test_newton_stops_on_a_parameter_the_objective_does_not_see():
+    """A horizontal plane's azimuth changes nothing at tilt 0 (its bound): Newton's damping stays
+    high there, and it used to run all 30 iterations for gains below its tolerance (the 2M
+    temple's platform: 27 passes over 356k points). It stops after SMALL_STEPS of them, at the
+    L-BFGS optimum."""
+    pts = scan_of("stdlib:plane", dict(tilt=[0.0], azimuth=[0.0], offset=[0.3]), 100000, 0.005, 0.2, 4)
+    pb = compile_problem(load_model("stdlib:plane"), ScanInfo.of(pts))
+    obj = make_objective(pb)
+    lo, hi = pb.spec.bounds()
+    integ = pb.spec.integrality()
+    s2 = sigma_for_noise(0.005) ** 2
+    start = np.array([0.002, 1.0, float(np.median(pts[:, 2]) - ScanInfo.of(pts).center[2]) + 0.002])
+    calls = []
+    curvature = obj.curvature
+    obj.curvature = lambda *a, **k: calls.append(1) or curvature(*a, **k)
+    try:
+        x_n, f_n = newton(obj, start, pts, s2, lo, hi, integ)
+    finally:
+        del obj.curvature
+    x_l, f_l = polish(obj, start, pts, s2, lo, hi, integ, maxiter=500)
+    assert len(calls) <= 8, len(calls)  # 1-2 steps that gain, SMALL_STEPS that do not
+    assert f_n <= f_l + 1e-5
+    assert x_n[0] < 1e-4 and abs(x_n[2] - x_l[2]) < 1e-6  # horizontal (to 0.1 mm over 1 m), at the same height
+
+
+def test_a_collapsed_population_stops_evolving():
+    """fit.de.evolve: once every member lies within COLLAPSED of the others in every range, the
+    stage ends (the annealed search's last stages of a column row started so)."""
+    from genfit.fit.de import COLLAPSED, evolve
+    lo, hi = np.array([0.0, -1.0]), np.array([1.0, 1.0])
+    calls = []
+
+    def f(x):
+        calls.append(len(x))
+        return (x[:, 0] - 0.3) ** 2 + x[:, 1] ** 2
+    rng = np.random.default_rng(0)
+    init = np.array([0.3, 0.0]) + rng.normal(0, 0.1 * COLLAPSED, (20, 2))
+    pop, en = evolve(f, lo, hi, init, 40, rng)
+    assert len(calls) == 1  # the first scoring only
+    np.testing.assert_allclose(en, f(pop), atol=1e-15)
+    calls.clear()
+    evolve(f, lo, hi, lo + rng.random((20, 2)) * (hi - lo), 40, rng)
+    assert len(calls) > 10  # a spread population evolves (and may collapse on the way)
+
+
 def test_standard_errors_from_forward_passes_equal_the_explicit_jacobian():
     """fit.uncertainty sums J J^T from one forward pass per parameter; the sandwich on the explicit
     (n, k) Jacobian of the distances gives the same standard errors."""
