@@ -89,6 +89,9 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
     nat_full = median_time(lambda: obj.value(theta, pts, s2), repeat) if native_of(pb) else float("nan")
     nat_near = median_time(lambda: obj.value(theta, near, s2) + (len(pts) - len(near)), repeat) \
         if native_of(pb) else float("nan")
+    # the search's kernel (float32) on the same near points: what a generation pays per candidate
+    nat_near32 = median_time(lambda: float(obj.values(theta[None], near, s2, single=True)[0]), repeat) \
+        if native_of(pb) else float("nan")
     ref = median_time(lambda: _numpy_row(pts, a, b, s2), repeat)
     v_full = float(obj.kernel_value(theta, P, s2, w))
     t0 = time.perf_counter()
@@ -97,7 +100,7 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
     grid_eval = median_time(lambda: _culled(grid, pb, obj, theta, s2), repeat)
     v_grid = _culled(grid, pb, obj, theta, s2)
     return {"genfit_full_ms": full * 1e3, "genfit_near_ms": culled * 1e3, "near_points": len(near),
-            "native_full_ms": nat_full * 1e3, "native_near_ms": nat_near * 1e3,
+            "native_full_ms": nat_full * 1e3, "native_near_ms": nat_near * 1e3, "native_near_f32_ms": nat_near32 * 1e3,
             "native_vs_full_rel": abs(obj.value(theta, pts, s2) - v_full) / v_full,
             "genfit_grid_ms": grid_eval * 1e3, "grid_build_s": build, "grid_cells": grid.n_cells,
             "grid_cell_m": grid.h, "numpy_ms": ref * 1e3, "ratio_numpy_full": ref / full,
@@ -333,13 +336,14 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3), seeds_at_max=ran
             scene = {"genfit": genfit_scene(pts), "cgal": cgal_scene(pts)}
             column = one_column(pts)
     print("one evaluation at the solution (ms): XLA over every point / the near points; native (float64)"
-          " over every point / the near points; grid-culled (native distances and sum); numpy")
-    print(f"{'points':>9} {'xla full':>8} {'xla near':>8} {'nat full':>8} {'nat near':>8} {'grid':>8} "
+          " over every point / the near points, and float32 (the search's kernel) on the near points; "
+          "grid-culled (native distances and sum); numpy")
+    print(f"{'points':>9} {'xla full':>8} {'xla near':>8} {'nat full':>8} {'nat near':>8} {'f32 near':>8} {'grid':>8} "
           f"{'numpy':>9} {'numpy/nat':>9} {'near pts':>9} {'cells':>7} {'build s':>7} {'grid rel':>8} {'nat rel':>8}")
     for r in rows:
         o = r["objective"]
         print(f"{r['points']:>9} {o['genfit_full_ms']:>8.2f} {o['genfit_near_ms']:>8.2f} {o['native_full_ms']:>8.2f} "
-              f"{o['native_near_ms']:>8.3f} {o['genfit_grid_ms']:>8.2f} {o['numpy_ms']:>9.1f} "
+              f"{o['native_near_ms']:>8.3f} {o['native_near_f32_ms']:>8.3f} {o['genfit_grid_ms']:>8.2f} {o['numpy_ms']:>9.1f} "
               f"{o['numpy_ms'] / o['native_full_ms']:>9.1f} {o['near_points']:>9} {o['grid_cells']:>7} "
               f"{o['grid_build_s']:>7.2f} {o['grid_vs_full_rel']:>8.1e} {o['native_vs_full_rel']:>8.1e}")
     g = grown
