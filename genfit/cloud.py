@@ -49,10 +49,20 @@ RECENTRE_BEYOND = 1000.0  # m: farther than this from the origin, a cloud is fit
 
 
 def bbox(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) of (n, 3) points, a column at a time: numpy's min over axis 0 of an (n, 3) array
-    runs a strided loop 7x slower (2M points: 0.14 s for both against 0.02 s)."""
-    lo = np.array([points[:, i].min() for i in range(points.shape[1])])
-    hi = np.array([points[:, i].max() for i in range(points.shape[1])])
+    """(lo, hi) of (n, d) points. numpy's min over axis 0 of an (n, 3) array runs a strided loop
+    (2M points: 0.15 s for both), a column at a time 0.025 s; a C-ordered array seen as rows of
+    16 points (n / 16, 16 d) reduces 48 contiguous columns at once, 0.015 s."""
+    n, k = points.shape
+    if points.flags.c_contiguous and n >= 64:
+        m = n - n % 16
+        bulk = points[:m].reshape(-1, 16 * k)
+        lo = bulk.min(axis=0).reshape(16, k).min(axis=0)
+        hi = bulk.max(axis=0).reshape(16, k).max(axis=0)
+        if m < n:
+            lo, hi = np.minimum(lo, points[m:].min(axis=0)), np.maximum(hi, points[m:].max(axis=0))
+        return lo, hi
+    lo = np.array([points[:, i].min() for i in range(k)])
+    hi = np.array([points[:, i].max() for i in range(k)])
     return lo, hi
 
 
