@@ -12,9 +12,8 @@ from typing import Any
 
 from genfit.compiler import frames
 from genfit.compiler.affine import translational_loop
-from genfit.compiler.kinds import is_bspline, kind_name
+from genfit.compiler.kinds import LAYOUT, is_bspline, kind_name
 from genfit.jaxcfg import jnp
-from genfit.compiler.kinds import LAYOUT
 from genfit.diagnostics import ModelError
 from genfit.genmodel import ir
 from genfit.genmodel.builtins import PRIMITIVES, REQUIRED, TRANSFORMS

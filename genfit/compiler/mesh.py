@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 
 
-
 def _jax():
     """jax and jax.numpy, imported on first use: the exporters read meshes (canonical primitives)
     without the evaluator, and a CAD export's process need not pay jax's import (~0.8 s)."""
     from genfit.jaxcfg import jax, jnp
     return jax, jnp
+
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off")
 K = 8                   # candidate triangles per point
@@ -190,7 +190,7 @@ def _tri_sq(q, A, B, C):
 
 def _candidate_sq(tri, q, cand):
     """(n, K) squared distances from q (n, 3) to its candidate triangles cand (n, K) of tri."""
-    jax, jnp = _jax()
+    _, jnp = _jax()
     T = jnp.asarray(tri)[cand]  # (n, K, 3, 3)
     return _tri_sq(q[:, None, :], T[:, :, 0], T[:, :, 1], T[:, :, 2])
 
@@ -229,7 +229,7 @@ def kernel(kind: str):
 
 
 def area_fn(kind: str):
-    jax, jnp = _jax()
+    _, jnp = _jax()
     a = get(kind).area
     return lambda p: jnp.asarray(a)
 
@@ -248,7 +248,7 @@ def _template_table(kind: str, n: int):
 
 def template_samples(kind: str, n: int):
     """n fixed area-weighted samples (local frame) and their weights (area / n each)."""
-    jax, jnp = _jax()
+    _, jnp = _jax()
     pts, w = _template_table(kind, n)
     return jnp.asarray(pts), jnp.asarray(w)
 
@@ -263,7 +263,7 @@ def sample(kind: str, m: int, rng) -> tuple[np.ndarray, np.ndarray]:
 def inside(kind: str, q: np.ndarray) -> np.ndarray:
     """Points behind their nearest triangle (against its normal): inside a consistently wound,
     outward-facing mesh."""
-    jax, jnp = _jax()
+    _, jnp = _jax()
     md = get(kind)
     cand = candidates_np(kind, q)
     d2 = np.asarray(_candidate_sq(md.tri, jnp.asarray(q), cand))

@@ -95,8 +95,8 @@ class Native:
         if m > S:
             thetas = np.concatenate([thetas, np.repeat(thetas[:1], m - S, axis=0)])
         parts = [self._table(thetas[i:i + BATCH], float(s2), float(rho), float(n)) for i in range(0, m, BATCH)]
-        tab = np.concatenate([np.asarray(t) for t, _ in parts]) if len(parts) > 1 else np.asarray(parts[0][0])
-        extra = np.concatenate([np.asarray(e) for _, e in parts]) if len(parts) > 1 else np.asarray(parts[0][1])
+        tab = np.concatenate([np.asarray(t) for t, _ in parts])
+        extra = np.concatenate([np.asarray(e) for _, e in parts])
         return tab[:S], extra[:S]
 
     def preload(self) -> threading.Thread:

@@ -9,7 +9,6 @@ from __future__ import annotations
 from genfit.compiler import bspline, mesh
 from genfit.jaxcfg import jnp
 
-
 _EPS = 1e-24
 
 

@@ -135,14 +135,24 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
                             single=cfg.objective == "robust" and single_ok(sub, de_sched[-1]), improve=improve)
     s2_de = de_sched[-1] ** 2
     t1 = time.perf_counter()
-    if give_up and _found_nothing(problem, distinct(pop, en, lo, hi, cfg.candidates), sub, de_sched[-1]):
-        best = pop[0]
-        if grid is not None:
-            nr = grid.near(_dist(problem, best), 6 * sigma_f)
-            best_v = float(obj.value(best, nr.points, sigma_f ** 2, len(points) / vol)) + nr.n_far
-        else:
-            near = _near(problem, best, points, 6 * sigma_f)
-            best_v = float(obj.value(best, near, sigma_f ** 2, len(points) / vol)) + len(points) - len(near)
+    rho_all = len(points) / vol
+
+    def score(theta, pts, rho):
+        """Objective over all of `pts` at the noise level: far points count 1 each (robust)."""
+        near = _near(problem, theta, pts, 6 * sigma_f)
+        v = float(obj.value(theta, near, sigma_f ** 2, rho))
+        return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
+
+    def at_noise(theta):
+        """The objective over every point at the noise level (the run's value)."""
+        if grid is None:
+            return score(theta, points, rho_all)
+        nr = grid.near(_dist(problem, theta), 6 * sigma_f)  # beyond 6 sigma a point counts 1 (to exp(-36))
+        return float(obj.value(theta, nr.points, sigma_f ** 2, rho_all)) + nr.n_far
+
+    cands = distinct(pop, en, lo, hi, cfg.candidates)
+    if give_up and _found_nothing(problem, cands, sub, de_sched[-1]):
+        best, best_v = pop[0], at_noise(pop[0])
         if warm is not None:
             warm.stop()
         history.append({"stage": "gave up", "rule": GIVE_UP_RULE, "objective": best_v})
@@ -153,7 +163,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     # candidates are polished and compared on a larger subsample; the winner alone on every point
     psub = points if len(points) <= cfg.polish_subsample else \
         points[rng.choice(len(points), cfg.polish_subsample, replace=False)]
-    rho_p, rho_all = len(psub) / vol, len(points) / vol
+    rho_p = len(psub) / vol
 
     def stages(theta):
         for s in polish_sched:
@@ -162,12 +172,6 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
                 break
             theta, _ = polish(obj, theta, near, s * s, lo, hi, integ, rho=rho_p)
         return theta
-
-    def score(theta, pts, rho):
-        """Objective over all of `pts` at the noise level: far points count 1 each (robust)."""
-        near = _near(problem, theta, pts, 6 * sigma_f)
-        v = float(obj.value(theta, near, sigma_f ** 2, rho))
-        return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
 
     def candidate(cand):
         theta = stages(_improve_integers(obj, moves, cand.copy(), sub, s2_de, feasible, rho_sub, harmonics=2,
@@ -180,15 +184,11 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     # the candidates are independent: two threads polish them side by side (XLA releases the GIL
     # while it evaluates), and the first best wins whatever the scheduling
     with ThreadPoolExecutor(max_workers=POLISH_THREADS) as ex:
-        for theta, v in ex.map(candidate, distinct(pop, en, lo, hi, cfg.candidates)):
+        for theta, v in ex.map(candidate, cands):
             if v < best_v:
                 best, best_v = theta, v
     best = final_polish(problem, obj, moves, best, points, psub, grid, sigma_f, rho_all, lo, hi, integ, history)
-    if grid is not None:  # the points beyond 6 sigma count 1 each (to within exp(-36))
-        nr = grid.near(_dist(problem, best), 6 * sigma_f)
-        best_v = float(obj.value(best, nr.points, sigma_f ** 2, rho_all)) + nr.n_far
-    else:
-        best_v = score(best, points, rho_all)
+    best_v = at_noise(best)
     if warm is not None:
         warm.stop()
     t2 = time.perf_counter()

@@ -16,6 +16,7 @@ import weakref
 
 import numpy as np
 
+from genfit.fit.moves import IntegerMoves, frames_jacobian
 from genfit.fit.objective import BLOCKS, Objective, block_size, distances, native_of, over_blocks
 from genfit.problem import FitProblem
 
@@ -27,9 +28,9 @@ def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: f
     theta[integ] = np.round(theta[integ])
     free = ~integ & (hi > lo)
     big = np.zeros((BLOCKS[-1], 3))
-    if problem.part_frames is not None and integ.any() and free.any():  # the search's integer moves (fit.moves)
-        from genfit.fit.moves import frames_jacobian
-        yield lambda: frames_jacobian(problem.part_frames, theta, np.flatnonzero(free))
+    moves = IntegerMoves(problem, lo, hi, integ)
+    if moves.ok:  # the search's integer moves
+        yield lambda: frames_jacobian(problem.part_frames, theta, moves.cont)
     for size in sorted({block_size(n_sub), BLOCKS[-1]}):  # the harmonic polishes' subsample, the near sets
         pts = big[:size]
         yield lambda pts=pts: obj.value(theta, pts, s2, rho)
