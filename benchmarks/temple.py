@@ -2,10 +2,11 @@
 N = 100k, 1M, 2M points, with peers in the same run on the same cloud:
 
   objective : one evaluation of an 11-column row at the solution: genfit over every point (JAX,
-              nearest-instance lookup); genfit grid-culled (fit.grid: the model at the occupied
-              cells' centres, then the points of the cells kept, the rest counting 1 each), whole
-              and its second half alone (the points within 6 sigma, what a polish evaluates
-              while its near set holds); numpy over every point (nearest column)
+              nearest-instance lookup; native kernels); genfit grid-culled (fit.grid: the model
+              at the occupied cells' centres, then the points of the cells kept, summed where
+              they lie, the rest counting 1 each; and with those points gathered first, as the
+              fitter did before session 15); the points within 5 sigma alone (what a polish
+              evaluates while its near set holds); numpy over every point (nearest column)
   growth    : the same row's evaluation on the scene cut to the north row (y > 3.75 m) and on the
               whole temple, at equal density: how each evaluation grows with the scene
   fit row   : `stdlib:column_row` with base and height set, from the standard bounds otherwise,
@@ -49,7 +50,7 @@ from objective_speed import median_time  # noqa: E402
 from genfit.cloud import Cloud  # noqa: E402
 from genfit.compiler.lower import compile_problem  # noqa: E402
 from genfit.fit.grid import CellGrid  # noqa: E402
-from genfit.fit.objective import make_objective, native_of  # noqa: E402
+from genfit.fit.objective import culled_value, make_objective, native_of  # noqa: E402
 from genfit.fit.pool import dist_fn  # noqa: E402
 from genfit.fit.run import FitConfig, fit  # noqa: E402
 from genfit.jaxcfg import jnp  # noqa: E402
@@ -98,18 +99,28 @@ def objective_row(pts: np.ndarray, repeat: int = 5) -> dict:
     grid = CellGrid(pts)
     build = time.perf_counter() - t0
     grid_eval = median_time(lambda: _culled(grid, pb, obj, theta, s2), repeat)
+    grid32 = median_time(lambda: _culled(grid, pb, obj, theta, s2, double=False), repeat)
+    gathered = median_time(lambda: _gathered(grid, pb, obj, theta, s2), repeat)
     v_grid = _culled(grid, pb, obj, theta, s2)
     return {"genfit_full_ms": full * 1e3, "genfit_near_ms": culled * 1e3, "near_points": len(near),
             "native_full_ms": nat_full * 1e3, "native_near_ms": nat_near * 1e3, "native_near_f32_ms": nat_near32 * 1e3,
             "native_vs_full_rel": abs(obj.value(theta, pts, s2) - v_full) / v_full,
-            "genfit_grid_ms": grid_eval * 1e3, "grid_build_s": build, "grid_cells": grid.n_cells,
+            "genfit_grid_ms": grid_eval * 1e3, "grid_f32_ms": grid32 * 1e3, "grid_gathered_ms": gathered * 1e3,
+            "grid_build_s": build, "grid_cells": grid.n_cells,
             "grid_cell_m": grid.h, "numpy_ms": ref * 1e3, "ratio_numpy_full": ref / full,
             "ratio_numpy_near": ref / culled, "ratio_full_grid": full / grid_eval,
             "grid_vs_full_rel": abs(v_grid - v_full) / v_full}
 
 
-def _culled(grid: CellGrid, pb, obj, theta, s2) -> float:
-    """One grid-culled evaluation (fit.grid): cells, then their points; beyond 6 sigma count 1."""
+def _culled(grid: CellGrid, pb, obj, theta, s2, double: bool = True) -> float:
+    """One grid-culled evaluation (fit.objective.culled_value: the model at the cells' centres,
+    then the kept cells' points summed where they lie; the rest count 1 each)."""
+    v = culled_value(pb, theta, grid, s2, double=double)
+    return _gathered(grid, pb, obj, theta, s2) if v is None else v
+
+
+def _gathered(grid: CellGrid, pb, obj, theta, s2) -> float:
+    """The same, the kept cells' points gathered first (grid.near), as before session 15."""
     nr = grid.near(dist_fn(pb, theta), 6 * np.sqrt(s2))
     return float(obj.value(theta, nr.points, s2)) + nr.n_far
 
@@ -337,13 +348,16 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3), seeds_at_max=ran
             column = one_column(pts)
     print("one evaluation at the solution (ms): XLA over every point / the near points; native (float64)"
           " over every point / the near points, and float32 (the search's kernel) on the near points; "
-          "grid-culled (native distances and sum); numpy")
+          "grid-culled (native, the kept cells summed in place) in float64 and float32, and with their points "
+          "gathered first; numpy")
     print(f"{'points':>9} {'xla full':>8} {'xla near':>8} {'nat full':>8} {'nat near':>8} {'f32 near':>8} {'grid':>8} "
+          f"{'grid f32':>8} {'gathered':>8} "
           f"{'numpy':>9} {'numpy/nat':>9} {'near pts':>9} {'cells':>7} {'build s':>7} {'grid rel':>8} {'nat rel':>8}")
     for r in rows:
         o = r["objective"]
         print(f"{r['points']:>9} {o['genfit_full_ms']:>8.2f} {o['genfit_near_ms']:>8.2f} {o['native_full_ms']:>8.2f} "
-              f"{o['native_near_ms']:>8.3f} {o['native_near_f32_ms']:>8.3f} {o['genfit_grid_ms']:>8.2f} {o['numpy_ms']:>9.1f} "
+              f"{o['native_near_ms']:>8.3f} {o['native_near_f32_ms']:>8.3f} {o['genfit_grid_ms']:>8.2f} "
+              f"{o['grid_f32_ms']:>8.2f} {o['grid_gathered_ms']:>8.2f} {o['numpy_ms']:>9.1f} "
               f"{o['numpy_ms'] / o['native_full_ms']:>9.1f} {o['near_points']:>9} {o['grid_cells']:>7} "
               f"{o['grid_build_s']:>7.2f} {o['grid_vs_full_rel']:>8.1e} {o['native_vs_full_rel']:>8.1e}")
     g = grown

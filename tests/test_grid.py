@@ -8,6 +8,7 @@ from conftest import fit_points, scan_of
 
 from genfit.compiler.lower import compile_problem
 from genfit.fit.grid import CellGrid
+from genfit.fit.objective import culled_value, make_objective, native_of, robust_terms
 from genfit.load import load_model
 from genfit.problem import ScanInfo
 
@@ -44,6 +45,45 @@ def test_culled_objective_equals_full_scan(model, truth):
             full = float(np.sum(-np.expm1(-d_full ** 2 / sigma ** 2)))
             culled = float(np.sum(-np.expm1(-nr.d ** 2 / sigma ** 2))) + nr.n_far
             assert abs(culled - full) <= 1e-6 * full
+
+
+@pytest.mark.parametrize("model,truth", CASES, ids=[c[0].split(":")[1] for c in CASES])
+def test_fused_culled_objective_equals_full_scan(model, truth):
+    """culled_value sums the kept cells' points in place (native kernel over runs of the sorted
+    points): the full scan's value to within 1e-9 relative in float64 and 1e-6 in float32
+    (against its own full scan), with points removed, and the area prior's and require's terms
+    as the full scan counts them."""
+    rng = np.random.default_rng(11)
+    pts = scan_of(model, truth, 30000, 0.01, 0.3, 3)
+    pb = _problem(model, pts)
+    obj = make_objective(pb)
+    lo, hi = pb.spec.bounds()
+    grid = CellGrid(pts)
+    gone = rng.choice(len(pts), 4000, replace=False)
+    grid.remove(gone)
+    alive = np.setdiff1d(np.arange(len(pts)), gone)
+    true = np.concatenate([np.reshape(truth[p.name], -1) for p in pb.spec.free])
+    thetas = [true] + [lo + rng.random(len(lo)) * (hi - lo) for _ in range(4)]
+    for theta in thetas:
+        sigma, rho = float(rng.uniform(0.005, 0.2)), float(rng.uniform(0, 50))
+        d = np.asarray(pb.distance(theta, pts[alive]))
+        viol = float(pb.violation(theta)) if pb.violation is not None else 0.0
+        full = float(np.sum(-np.expm1(-d ** 2 / sigma ** 2))) + \
+            float(robust_terms(viol, pb.surface_area(theta), sigma ** 2, rho, len(alive)))
+        assert abs(obj.value(theta, pts[alive], sigma ** 2, rho) - full) <= 1e-9 * full
+        v = culled_value(pb, theta, grid, sigma ** 2, rho)
+        assert v is not None and abs(v - full) <= 1e-9 * full
+        # float32 (the search's kernel, its exp to 1e-6 absolute): against its own full scan
+        full32 = float(obj.values(theta[None], pts[alive], sigma ** 2, rho, single=True)[0])
+        assert abs(culled_value(pb, theta, grid, sigma ** 2, rho, double=False) - full32) <= 1e-6 * full32
+        assert abs(full32 - full) <= 1e-5 * full
+    # several candidates in one call (shares of the candidates, not of the ranges): each as alone
+    nat, sigma = native_of(pb), 0.05
+    r0, r1, _ = grid.ranges(np.zeros(grid.n_cells), np.inf)  # every cell
+    many = nat.ranged_values(np.stack(thetas), grid.soa(), r0, r1, sigma ** 2, 0.0, grid.n_alive)
+    one = [nat.ranged_values(t[None], grid.soa(), r0, r1, sigma ** 2, 0.0, grid.n_alive)[0] for t in thetas]
+    np.testing.assert_allclose(many, one, rtol=1e-12)
+    np.testing.assert_allclose(one[0], obj.value(thetas[0], pts[alive], sigma ** 2) + len(gone), rtol=1e-12)
 
 
 def test_removed_points_are_left_out():

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from genfit.compiler.kinds import LAYOUT
 
-VERSION = 6  # of the generated code: part of the cache key
+VERSION = 7  # of the generated code: part of the cache key
 KINDS = ("plane", "rectangle", "disc", "box", "cylinder", "cone", "sphere", "torus")
 
 
@@ -112,7 +112,9 @@ def _exp(x):
 def source(slots: tuple[Slot, ...], double: bool, dist: bool = False) -> str:
     """The kernel's module: kernel(tab, c0, c1, px, py, pz, i0, i1, inv, out) sets out[c], for
     the candidates c0 <= c < c1 (rows of tab), to the robust sum over the points i0 <= i < i1;
-    dist: instead sets out[i - i0] to point i's squared distance to candidate c0.
+    dist: instead sets out[i - i0] to point i's squared distance to candidate c0. The robust
+    sums' module also has ranged(tab, c0, c1, px, py, pz, r0, r1, inv, out), which adds to out[c]
+    the sums over the points of every range r0[r] <= i < r1[r] (a grid's kept cells, fit.grid).
 
     One fused loop over the points per candidate (every part's distance, their minimum, the robust
     term), branch-free so that it vectorises; the choices that hold for a whole candidate pick one
@@ -195,4 +197,16 @@ def source(slots: tuple[Slot, ...], double: bool, dist: bool = False) -> str:
                             ([("CAPS" if c else "not CAPS")] if cap_flags else [])) or "True"
         body.append(("if " if i == 0 else "elif ") + cond + ":")
         body += ["    " + ln for ln in loop(n, c)]
-    return "\n".join(head + ["        " + ln for ln in body]) + "\n"
+    return "\n".join(head + ["        " + ln for ln in body]) + "\n" + ("" if dist else _RANGED)
+
+
+_RANGED = """
+
+@njit(nogil=True, fastmath=True, cache=True, error_model='numpy')
+def ranged(tab, c0, c1, px, py, pz, r0, r1, inv, out):
+    part = np.zeros(out.shape[0], np.float64)
+    for r in range(r0.shape[0]):
+        kernel(tab, c0, c1, px, py, pz, r0[r], r1[r], inv, part)
+        for c in range(c0, c1):
+            out[c] += part[c]
+"""

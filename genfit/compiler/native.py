@@ -82,7 +82,12 @@ class Native:
                     self._kernels[key] = _load(source(self.slots, double, dist))
                 except Exception as e:  # noqa: BLE001  a kernel that cannot build must not stop a fit
                     self.failed = f"{type(e).__name__}: {e}"
-            return self._kernels.get(key)
+            mod = self._kernels.get(key)
+            return None if mod is None else mod.kernel
+
+    def _ranged(self, double: bool):
+        """The robust sums over ranges of points (kernelgen's `ranged`), or None."""
+        return None if self.kernel(double) is None else self._kernels[(double, False)].ranged
 
     def table(self, thetas, s2, rho, n) -> tuple[np.ndarray, np.ndarray]:
         """(part table (S, L), terms of theta alone (S,)) for the rows of thetas, evaluated in
@@ -110,9 +115,9 @@ class Native:
         t.start()
         return t
 
-    def sqdistances(self, theta, points) -> np.ndarray | None:
+    def sqdistances(self, theta, points, table=None) -> np.ndarray | None:
         """(n,) squared distances of the points to the model at theta (float64), or None where
-        the kernel is not available."""
+        the kernel is not available. table: theta's `table` where the caller has it."""
         kern = self.kernel(True, True)
         if kern is None:
             return None
@@ -120,7 +125,7 @@ class Native:
         out = np.empty(n)
         if n == 0:
             return out
-        tab, _ = self.table(np.asarray(theta, float)[None], 1.0, 0.0, n)
+        tab, _ = self.table(np.asarray(theta, float)[None], 1.0, 0.0, n) if table is None else table
         tab = np.ascontiguousarray(np.asarray(tab, np.float64))
         cuts = np.linspace(0, n, THREADS + 1).astype(int) if THREADS > 1 and n >= 8192 * THREADS else np.array([0, n])
         _run(kern, tab, self._soa(points, True), 1.0, [(0, 1, int(a), int(b), out[a:b]) for a, b in zip(cuts[:-1], cuts[1:])])
@@ -161,6 +166,36 @@ class Native:
             out = np.zeros((1, S))
             jobs = [(0, S, 0, n, out[0])]
         _run(kern, tab, self._soa(points, double), inv, jobs)
+        return out.sum(axis=0) + np.asarray(extra, float)
+
+    def ranged_values(self, thetas, soa, r0, r1, s2, rho, n: int, double: bool = True,
+                      table=None) -> np.ndarray | None:
+        """The robust sums of each row of thetas over the points r0[r] <= i < r1[r] of `soa` (x,
+        y, z: contiguous arrays of the kernel's float type, fit.grid's cell-sorted points), plus
+        the terms of theta alone for a cloud of n points; None where the kernel is not
+        available. Far fewer points than a full scan and none gathered: the caller counts the
+        points outside the ranges. table: the thetas' `table(thetas, s2, rho, n)` where the
+        caller has it."""
+        thetas = np.asarray(thetas, float)
+        kern = self._ranged(double)
+        if kern is None:
+            return None
+        ft = np.float64 if double else np.float32
+        tab, extra = self.table(thetas, s2, rho, n) if table is None else table
+        tab = np.ascontiguousarray(np.asarray(tab, ft))
+        inv, S = ft(1.0 / float(s2)), len(thetas)
+        r0, r1 = np.asarray(r0, np.int64), np.asarray(r1, np.int64)
+        if THREADS > 1 and S >= 2 * THREADS:  # shares of the candidates
+            out = np.zeros((1, S))
+            cuts = np.linspace(0, S, THREADS + 1).astype(int)
+            jobs = [(int(a), int(b), r0, r1, out[0]) for a, b in zip(cuts[:-1], cuts[1:])]
+        else:  # shares of the ranges, of about as many points each
+            out = np.zeros((THREADS, S))
+            acc = np.cumsum(r1 - r0)
+            cuts = np.searchsorted(acc, np.linspace(0, acc[-1] if len(acc) else 0, THREADS + 1)[1:-1])
+            cuts = np.r_[0, cuts, len(r0)]
+            jobs = [(0, S, r0[a:b], r1[a:b], out[t]) for t, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
+        _run(kern, tab, soa, inv, jobs)
         return out.sum(axis=0) + np.asarray(extra, float)
 
     def value_and_grad(self, theta, points, s2, rho=0.0, h: float = 1e-6):
@@ -267,8 +302,8 @@ _LOADED: dict[str, object] = {}
 
 
 def _load(src: str):
-    """The compiled kernel of a generated source: imported from the cache folder (numba's own
-    cache of its machine code lies in __pycache__ beside it)."""
+    """The module of a generated source, its kernels compiled: imported from the cache folder
+    (numba's own cache of its machine code lies in __pycache__ beside it)."""
     key = hashlib.sha256(src.encode()).hexdigest()[:20]
     if key in _LOADED:
         return _LOADED[key]
@@ -285,5 +320,5 @@ def _load(src: str):
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # numba's cache resolves the function's module by name
     spec.loader.exec_module(mod)
-    _LOADED[key] = mod.kernel
-    return mod.kernel
+    _LOADED[key] = mod
+    return mod

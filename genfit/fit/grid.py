@@ -9,6 +9,10 @@ every point of a culled cell lies beyond `cut`. For paper 1's objective such a p
 culled and full-scan values agree far within 1e-6 relative (tests/test_grid.py).
 
 Points can be taken out (an instance's inliers, `remove`) without rebuilding the grid.
+
+The robust objective needs no gathering at all (`ranges`, fit.objective.culled_value): the kept
+cells are runs of the cell-sorted points, which the native kernel sums in place; a removed point
+sits at FAR in those arrays, where its term is exactly 1 like a culled point's.
 """
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ import numpy as np
 
 from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
 
+FAR = 1e9              # where a removed point sits in the kernels' copies of the sorted points (m)
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
 MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would cost more than they save
 
@@ -64,6 +69,7 @@ class CellGrid:
         self.alive = np.ones(n, bool)           # by sorted position
         self.n_alive = n
         self._inv = None                        # cloud index -> sorted position, when first needed
+        self._soa: dict[bool, tuple] = {}       # float64 / float32 x, y, z of the sorted points
 
     def _keys(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         return cell_keys(self.points, self.lo, self.points_hi, h)
@@ -80,6 +86,32 @@ class CellGrid:
         pos = self._inv[np.asarray(index, np.int64)]
         self.n_alive -= int(self.alive[pos].sum())
         self.alive[pos] = False
+        for cols in self._soa.values():
+            for c in cols:
+                c[pos] = FAR
+
+    def soa(self, double: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The sorted points as contiguous x, y, z columns (float64 or float32) for the native
+        kernels, removed points at FAR; made when first asked for."""
+        if double not in self._soa:
+            ft = np.float64 if double else np.float32
+            cols = tuple(np.ascontiguousarray(self.sorted[:, k], ft) for k in range(3))
+            for c in cols:
+                c[~self.alive] = FAR
+            self._soa[double] = cols
+        return self._soa[double]
+
+    def ranges(self, centre_d: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """(r0, r1, m): the runs r0[r] <= position < r1[r] of sorted points in the cells whose
+        centre distance (centre_d, one per cell) is within cut + the cell's half-diagonal
+        (consecutive kept cells make one run), and m, the points they hold, removed ones too."""
+        keep = np.flatnonzero(centre_d <= cut + self.radius)
+        if len(keep) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), 0
+        brk = np.flatnonzero(np.diff(keep) != 1)
+        first, last = keep[np.r_[0, brk + 1]], keep[np.r_[brk, len(keep) - 1]]
+        r0, r1 = self.starts[first], self.starts[last] + self.counts[last]
+        return r0, r1, int(np.sum(r1 - r0))
 
     def candidates(self, centre_d: np.ndarray, cut: float) -> np.ndarray:
         """Sorted positions of the alive points in the cells whose centre distance (centre_d, one

@@ -207,6 +207,30 @@ def distances(problem: FitProblem, theta, points: np.ndarray) -> np.ndarray:
     return np.sqrt(sqdistances(problem, theta, points))
 
 
+CULL_SIGMAS = 6.0  # culled passes drop the points beyond 6 sigma: each counts 1 to within exp(-36)
+
+
+def culled_value(problem: FitProblem, theta, grid, s2: float, rho: float = 0.0,
+                 double: bool = True) -> float | None:
+    """The robust objective at theta over the grid's alive points (fit.grid.CellGrid), visiting
+    only the cells within CULL_SIGMAS sigma of the model: the native kernel sums their points
+    where they lie in the grid's cell order (no gathering), and every other alive point counts
+    1. None where the problem has no native kernel (the caller gathers: grid.near). Equal to the
+    full scan to within exp(-36) per point. double: float64 (the polish's), else float32 (the
+    search's)."""
+    nat = native_of(problem)
+    if nat is None or nat.kernel(double) is None:
+        return None
+    theta = np.asarray(theta, float)[None]
+    tab = nat.table(theta, s2, rho, grid.n_alive)  # the parts' frames, once for the cells and their points
+    d2 = nat.sqdistances(theta[0], grid.centres, tab)
+    if d2 is None:
+        return None
+    r0, r1, m = grid.ranges(np.sqrt(d2), CULL_SIGMAS * math.sqrt(s2))
+    v = nat.ranged_values(theta, grid.soa(double), r0, r1, s2, rho, grid.n_alive, double, tab)
+    return None if v is None else float(v[0]) + grid.n_alive - m
+
+
 def block_sums(f, points: np.ndarray) -> list[np.ndarray]:
     """The sums over `blocks` of f(block, weights) -> a tuple of arrays (weights 0 on padding)."""
     sums = None

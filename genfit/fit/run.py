@@ -10,8 +10,8 @@ import numpy as np
 
 from genfit.cloud import Cloud, estimate_noise
 from genfit.diagnostics import FitFailure, InputError
-from genfit.fit.objective import (background_density, batch_violation, box_volume, make_objective,
-                                  native_of, sigma_for_noise, single_ok, sqdistances)
+from genfit.fit.objective import (CULL_SIGMAS, background_density, batch_violation, box_volume, culled_value,
+                                  make_objective, native_of, sigma_for_noise, single_ok, sqdistances)
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
@@ -147,7 +147,10 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         """The objective over every point at the noise level (the run's value)."""
         if grid is None:
             return score(theta, points, rho_all)
-        nr = grid.near(_dist(problem, theta), 6 * sigma_f)  # beyond 6 sigma a point counts 1 (to exp(-36))
+        v = culled_value(problem, theta, grid, sigma_f ** 2, rho_all) if cfg.objective == "robust" else None
+        if v is not None:
+            return v
+        nr = grid.near(_dist(problem, theta), CULL_SIGMAS * sigma_f)  # beyond, a point counts 1 (to exp(-36))
         return float(obj.value(theta, nr.points, sigma_f ** 2, rho_all)) + nr.n_far
 
     cands = distinct(pop, en, lo, hi, cfg.candidates)
