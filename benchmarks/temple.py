@@ -12,9 +12,10 @@ N = 100k, 1M, 2M points, with peers in the same run on the same cloud:
   fit row   : `stdlib:column_row` with base and height set, from the standard bounds otherwise,
               several seeds: wall time, count, worst centre and radius error against the nearer
               long row
-  plane     : the dominant plane, genfit `stdlib:plane --noise 0.01` against Open3D's RANSAC
-              `segment_plane(0.03, 3, 1000)` (bench extra; skipped when Open3D is missing):
-              wall time and angle from +z (every large face of the temple is horizontal)
+  plane     : the dominant plane, genfit `stdlib:plane --noise 0.01` (5 seeds: median, min-max
+              and first wall time) against Open3D's RANSAC `segment_plane(0.03, 3, 1000)` (bench
+              extra, 2 runs; skipped when Open3D is missing): wall time and angle from +z (every
+              large face of the temple is horizontal)
   column    : at 1M points, one column cropped (the north row's middle: points within 1 m of its
               axis, z 1.5-9.5 m): genfit `stdlib:cylinder` from its own bounds, pyransac3d
               `Cylinder` (bench extra; thresh 3 cm, 1000 iterations) and scipy `least_squares`
@@ -172,25 +173,36 @@ def fit_rows(pts: np.ndarray, seeds) -> list[dict]:
     return out
 
 
-def planes(pts: np.ndarray) -> dict:
+def planes(pts: np.ndarray, runs: int = 5) -> dict:
+    """genfit: `runs` fits (seeds 0..), the median wall time (the target's) and the first (which
+    pays the plane's compiles at the first size); Open3D: two runs."""
     pb = compile_problem(load_model("stdlib:plane"), ScanInfo.of(pts))
     cloud = Cloud(pts, "synthetic temple", "", len(pts), 0)
-    t = time.perf_counter()
-    res = fit(pb, cloud, FitConfig(noise=0.01, seed=0))
-    g_s = time.perf_counter() - t
-    n = np.asarray(res.instances[0].parts[0]["primitive"]["normal"])
-    out = {"genfit_s": g_s, "genfit_angle_deg": float(np.degrees(np.arccos(min(1.0, abs(n[2]) / np.linalg.norm(n)))))}
+    times, angles = [], []
+    for seed in range(runs):
+        t = time.perf_counter()
+        res = fit(pb, cloud, FitConfig(noise=0.01, seed=seed))
+        times.append(time.perf_counter() - t)
+        n = np.asarray(res.instances[0].parts[0]["primitive"]["normal"])
+        angles.append(float(np.degrees(np.arccos(min(1.0, abs(n[2]) / np.linalg.norm(n))))))
+    g_s = float(np.median(times))
+    out = {"genfit_s": g_s, "genfit_runs_s": times, "genfit_first_s": times[0],
+           "genfit_angle_deg": float(np.max(angles))}
     try:
         import open3d as o3d
     except Exception as e:  # the bench extra is optional (Open3D also needs libusb-1.0 on Debian)
         out["open3d"] = f"not run: {type(e).__name__}: {e}"
         return out
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    t = time.perf_counter()
-    model, _ = pc.segment_plane(0.03, 3, 1000)
-    out["open3d_s"] = time.perf_counter() - t
-    m = np.asarray(model[:3])
-    out["open3d_angle_deg"] = float(np.degrees(np.arccos(min(1.0, abs(m[2]) / np.linalg.norm(m)))))
+    o_times, o_angles = [], []
+    for _ in range(2):
+        t = time.perf_counter()
+        model, _ = pc.segment_plane(0.03, 3, 1000)
+        o_times.append(time.perf_counter() - t)
+        m = np.asarray(model[:3])
+        o_angles.append(float(np.degrees(np.arccos(min(1.0, abs(m[2]) / np.linalg.norm(m))))))
+    out["open3d_s"], out["open3d_runs_s"] = float(np.median(o_times)), o_times
+    out["open3d_angle_deg"] = float(np.min(o_angles))
     out["ratio_open3d_s"] = out["open3d_s"] / g_s
     return out
 
@@ -375,12 +387,16 @@ def main(sizes=(100_000, 1_000_000, 2_000_000), seeds=range(3), seeds_at_max=ran
         print(f"{r['points']:>9}: {sum(f['ok'] for f in fr)}/{len(fr)} seeds within 0.5 mm (centres) and 0.2 mm "
               f"(radius); fit median {np.median([f['fit_s'] for f in fr]):.1f} s, min-max "
               f"{min(f['fit_s'] for f in fr):.1f}-{max(f['fit_s'] for f in fr):.1f} s (target <= 1.5 s)")
-    print(f"\n{'points':>9} {'genfit s':>8} {'angle deg':>10} {'open3d s':>8} {'angle deg':>10} {'o3d/genfit':>10}")
+    print("\nthe dominant plane: genfit's median of 5 fits (min-max; the first, which compiles at the first size) and "
+          "its worst angle; Open3D's median of 2 runs and its best angle (target: genfit <= 0.5 s, angle below Open3D's)")
+    print(f"{'points':>9} {'genfit s':>8} {'min-max':>11} {'first':>6} {'angle deg':>10} {'open3d s':>8} {'angle deg':>10} "
+          f"{'o3d/genfit':>10}")
     for r in rows:
         p = r["plane"]
         o3 = (f"{p['open3d_s']:>8.2f} {p['open3d_angle_deg']:>10.4f} {p['ratio_open3d_s']:>10.2f}"
               if "open3d_s" in p else p["open3d"])
-        print(f"{r['points']:>9} {p['genfit_s']:>8.2f} {p['genfit_angle_deg']:>10.4f} {o3}")
+        print(f"{r['points']:>9} {p['genfit_s']:>8.2f} {min(p['genfit_runs_s']):>5.2f}-{max(p['genfit_runs_s']):<5.2f} "
+              f"{p['genfit_first_s']:>6.2f} {p['genfit_angle_deg']:>10.4f} {o3}")
     if scene is not None:
         print(f"\nevery column at 1M points ({scene['genfit']['columns']} columns):")
         print(f"{'':>8} {'found':>5} {'spurious':>8} {'centre med/max mm':>18} {'radius med/max mm':>18} {'wall s':>7}")

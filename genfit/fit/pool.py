@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from genfit.fit.grid import CellGrid
-from genfit.fit.objective import distances
+from genfit.fit.objective import CULL_SIGMAS, distances
 from genfit.fit.uncertainty import standard_errors
 from genfit.problem import FitProblem
 from genfit.result import Instance
@@ -27,7 +27,10 @@ def instance_of(problem: FitProblem, theta, points, eps: float, sigma: float, id
     lo, hi = spec.bounds()
     d = dist_fn(problem, theta)(points) if d is None else d
     inl = d < INLIER_SIGMAS * sigma
-    se = standard_errors(problem, theta, points, sigma, spec.integrality(), lo, hi) if se is None else se
+    near = d < CULL_SIGMAS * sigma  # beyond, a point carries exp(-36) of the score and no error weight
+    if not near.all():  # a whole cloud (one instance, no grid): the near points alone from here on
+        points, d = points[near], d[near]
+    se = standard_errors(problem, theta, points, sigma, spec.integrality(), lo, hi, d=d) if se is None else se
     names = spec.free
     stderr, k = {}, 0
     for p in names:
@@ -41,8 +44,9 @@ def instance_of(problem: FitProblem, theta, points, eps: float, sigma: float, id
     score = float(np.sum(np.exp(-(d ** 2) / sigma ** 2)))
     parts = [{"label": f"{problem.model}_{idx}/{q['label']}", "class": q["class"], "primitive": q["primitive"]}
              for q in problem.parts(theta)]
-    rms = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else None
-    inst = Instance(f"{problem.model}_{idx}", spec.to_user(theta), stderr, score, int(inl.sum()), rms, parts)
+    n_in = int(inl.sum())
+    rms = float(np.sqrt(np.mean(d[d < INLIER_SIGMAS * sigma] ** 2))) if n_in else None
+    inst = Instance(f"{problem.model}_{idx}", spec.to_user(theta), stderr, score, n_in, rms, parts)
     return inst, inl
 
 
@@ -101,8 +105,7 @@ class Pool:
             inst, inl = instance_of(problem, theta, self.points, eps, sigma, idx)
             self._remove(np.flatnonzero(self.alive)[inl], idx)
             return inst
-        # beyond 6 sigma a point carries exp(-36) of the score and none of the errors' weight
-        nr = self.grid.near(dist_fn(problem, theta), 6 * sigma)
+        nr = self.grid.near(dist_fn(problem, theta), CULL_SIGMAS * sigma)
         inst, inl = instance_of(problem, theta, nr.points, eps, sigma, idx, d=nr.d)
         self._remove(nr.index[inl], idx)
         return inst

@@ -24,13 +24,14 @@ INLIER = 2.5  # the least-squares fallback's inliers: within INLIER sigma
 
 
 def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, sigma: float,
-                    integrality: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+                    integrality: np.ndarray, lo: np.ndarray, hi: np.ndarray, d=None) -> np.ndarray:
     """stderr (dim,) of theta from the points near the model (see module doc). Integers and
-    parameters held at a bound get 0; directions the data do not determine get inf."""
+    parameters held at a bound get 0; directions the data do not determine get inf. d: the
+    points' distances, where the caller has them."""
     dim = len(theta)
     out = np.zeros(dim)
     free = ~integrality & (hi > lo)
-    d_all = distances(problem, theta, points)
+    d_all = distances(problem, theta, points) if d is None else d
     keep = d_all < CUT * sigma
     near = points[keep]
     k = int(free.sum())
