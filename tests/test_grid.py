@@ -7,6 +7,7 @@ import pytest
 from conftest import fit_points, scan_of
 
 from genfit.compiler.lower import compile_problem
+import genfit.fit.grid as grid_module
 from genfit.fit.grid import CellGrid
 from genfit.fit.objective import culled_value, make_objective, native_of, robust_terms
 from genfit.load import load_model
@@ -25,8 +26,12 @@ def _problem(model, pts):
     return compile_problem(load_model(model), ScanInfo.of(pts))
 
 
+@pytest.mark.parametrize("blocks", [False, True], ids=["cells", "blocks"])
 @pytest.mark.parametrize("model,truth", CASES, ids=[c[0].split(":")[1] for c in CASES])
-def test_culled_objective_equals_full_scan(model, truth):
+def test_culled_objective_equals_full_scan(model, truth, blocks, monkeypatch):
+    """blocks: the cells tested block by block first (grids above BLOCKS_FROM cells)."""
+    if blocks:
+        monkeypatch.setattr(grid_module, "BLOCKS_FROM", 0)
     rng = np.random.default_rng(7)
     pts = scan_of(model, truth, 30000, 0.01, 0.3, 3)
     pb = _problem(model, pts)
@@ -79,7 +84,7 @@ def test_fused_culled_objective_equals_full_scan(model, truth):
         assert abs(full32 - full) <= 1e-5 * full
     # several candidates in one call (shares of the candidates, not of the ranges): each as alone
     nat, sigma = native_of(pb), 0.05
-    r0, r1, _ = grid.ranges(np.zeros(grid.n_cells), np.inf)  # every cell
+    r0, r1, _ = grid.ranges(lambda q: np.zeros(len(q)), np.inf)  # every cell
     many = nat.ranged_values(np.stack(thetas), grid.soa(), r0, r1, sigma ** 2, 0.0, grid.n_alive)
     one = [nat.ranged_values(t[None], grid.soa(), r0, r1, sigma ** 2, 0.0, grid.n_alive)[0] for t in thetas]
     np.testing.assert_allclose(many, one, rtol=1e-12)

@@ -3,8 +3,9 @@ over "the points near the model" visits only the cells that can hold one.
 
 A distance to a surface is 1-Lipschitz, so a cell whose centre lies farther than `cut + r` from
 the model (r the cell's half-diagonal) holds no point within `cut`: the model is measured at the
-occupied cells' centres, the points of the remaining cells are gathered and measured exactly, and
-every point of a culled cell lies beyond `cut`. For paper 1's objective such a point contributes
+centres of blocks of SUPER^3 cells, then at the occupied cells' centres in the blocks kept, the
+points of the remaining cells are gathered and measured exactly, and every point of a culled
+cell lies beyond `cut`. For paper 1's objective such a point contributes
 1 - exp(-d^2/sigma^2) >= 1 - exp(-cut^2/sigma^2), i.e. 1 to within exp(-36) at cut = 6 sigma:
 culled and full-scan values agree far within 1e-6 relative (tests/test_grid.py).
 
@@ -23,6 +24,9 @@ import numpy as np
 from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
 
 FAR = 1e9              # where a removed point sits in the kernels' copies of the sorted points (m)
+SUPER = 4              # cells per side of the blocks the model is tested against first ...
+BLOCKS_FROM = 65_536   # ... in grids of more cells: the 2M temple's 31,000 cells are tested at once in 1.85 ms
+                       # per culled evaluation, in two levels in 2.0 ms (both grow < 1.2x from one row to four)
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
 MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would cost more than they save
 
@@ -66,6 +70,17 @@ class CellGrid:
         ijk = np.floor((self.sorted[starts] - self.lo) / self.h)
         self.centres = self.lo + (ijk + 0.5) * self.h
         self.radius = self.h * np.sqrt(3) / 2   # half-diagonal of a cell
+        # blocks of SUPER^3 cells, tested first: a scene's cells far from the model are passed
+        # over a block at a time (the 2M temple: ~1,000 blocks for 31,000 cells)
+        sijk = (ijk // SUPER).astype(np.int64)
+        sdims = sijk.max(axis=0) + 1 if len(sijk) else np.ones(3, np.int64)
+        skey = (sijk[:, 0] * sdims[1] + sijk[:, 1]) * sdims[2] + sijk[:, 2]
+        self.block_cells = np.argsort(skey, kind="stable")  # cell indices, block by block
+        sk = skey[self.block_cells]
+        self.block_starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]]) if len(sk) else np.zeros(0, int)
+        self.block_counts = np.diff(np.r_[self.block_starts, len(sk)])
+        self.block_centres = self.lo + (sijk[self.block_cells[self.block_starts]] + 0.5) * (SUPER * self.h)
+        self.block_radius = SUPER * self.radius
         self.alive = np.ones(n, bool)           # by sorted position
         self.n_alive = n
         self._inv = None                        # cloud index -> sorted position, when first needed
@@ -101,11 +116,11 @@ class CellGrid:
             self._soa[double] = cols
         return self._soa[double]
 
-    def ranges(self, centre_d: np.ndarray, cut: float) -> tuple[np.ndarray, np.ndarray, int]:
-        """(r0, r1, m): the runs r0[r] <= position < r1[r] of sorted points in the cells whose
-        centre distance (centre_d, one per cell) is within cut + the cell's half-diagonal
-        (consecutive kept cells make one run), and m, the points they hold, removed ones too."""
-        keep = np.flatnonzero(centre_d <= cut + self.radius)
+    def ranges(self, distance, cut: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """(r0, r1, m): the runs r0[r] <= position < r1[r] of sorted points in the cells
+        kept_cells(distance, cut) (consecutive kept cells make one run), and m, the points they
+        hold, removed ones too."""
+        keep = self.kept_cells(distance, cut)
         if len(keep) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), 0
         brk = np.flatnonzero(np.diff(keep) != 1)
@@ -113,10 +128,24 @@ class CellGrid:
         r0, r1 = self.starts[first], self.starts[last] + self.counts[last]
         return r0, r1, int(np.sum(r1 - r0))
 
-    def candidates(self, centre_d: np.ndarray, cut: float) -> np.ndarray:
-        """Sorted positions of the alive points in the cells whose centre distance (centre_d, one
-        per cell) is within cut + the cell's half-diagonal."""
-        keep = np.flatnonzero(centre_d <= cut + self.radius)
+    def kept_cells(self, distance, cut: float) -> np.ndarray:
+        """The cells (ascending indices) that may hold a point within `cut` of the model whose
+        distance function is `distance(points (m, 3)) -> (m,)`: those whose centre lies within
+        cut + their half-diagonal (above BLOCKS_FROM cells, among the blocks whose centre lies
+        within cut + theirs)."""
+        if self.n_cells == 0:
+            return np.zeros(0, np.int64)
+        if self.n_cells <= BLOCKS_FROM:
+            return np.flatnonzero(distance(self.centres) <= cut + self.radius)
+        kb = np.flatnonzero(distance(self.block_centres) <= cut + self.block_radius)
+        if len(kb) == 0:
+            return np.zeros(0, np.int64)
+        c = self.block_counts[kb]
+        cells = self.block_cells[np.repeat(self.block_starts[kb] - np.cumsum(c) + c, c) + np.arange(int(c.sum()))]
+        return np.sort(cells[distance(self.centres[cells]) <= cut + self.radius])
+
+    def candidates(self, keep: np.ndarray) -> np.ndarray:
+        """Sorted positions of the alive points in the cells `keep` (kept_cells)."""
         if len(keep) == 0:
             return np.zeros(0, np.int64)
         c = self.counts[keep]
@@ -128,7 +157,7 @@ class CellGrid:
         """The alive points within `cut` of the model whose unsigned distance function is
         `distance(points (m, 3)) -> (m,)` (numpy, any m: pool.dist_fn); it is called on the cells'
         centres, then on the points of the cells kept."""
-        pos = self.candidates(distance(self.centres), cut)
+        pos = self.candidates(self.kept_cells(distance, cut))
         pts = self.sorted[pos]
         d = distance(pts)
         ok = d < cut

@@ -223,10 +223,9 @@ def culled_value(problem: FitProblem, theta, grid, s2: float, rho: float = 0.0,
         return None
     theta = np.asarray(theta, float)[None]
     tab = nat.table(theta, s2, rho, grid.n_alive)  # the parts' frames, once for the cells and their points
-    d2 = nat.sqdistances(theta[0], grid.centres, tab)
-    if d2 is None:
+    if nat.kernel(True, True) is None:
         return None
-    r0, r1, m = grid.ranges(np.sqrt(d2), CULL_SIGMAS * math.sqrt(s2))
+    r0, r1, m = grid.ranges(lambda q: np.sqrt(nat.sqdistances(theta[0], q, tab)), CULL_SIGMAS * math.sqrt(s2))
     v = nat.ranged_values(theta, grid.soa(double), r0, r1, s2, rho, grid.n_alive, double, tab)
     return None if v is None else float(v[0]) + grid.n_alive - m
 
