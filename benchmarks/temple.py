@@ -126,7 +126,7 @@ def _gathered(grid: CellGrid, pb, obj, theta, s2) -> float:
     return float(obj.value(theta, nr.points, s2)) + nr.n_far
 
 
-def growth(pts: np.ndarray, repeat: int = 5) -> dict:
+def growth(pts: np.ndarray, repeat: int = 21) -> dict:
     """The north row's evaluation on the scene cut to that row and on the whole temple."""
     a, b, _ = ROWS["north"]
     theta = np.array([11, *a, *b, 0.4])

@@ -25,8 +25,9 @@ from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
 
 FAR = 1e9              # where a removed point sits in the kernels' copies of the sorted points (m)
 SUPER = 4              # cells per side of the blocks the model is tested against first ...
-BLOCKS_FROM = 65_536   # ... in grids of more cells: the 2M temple's 31,000 cells are tested at once in 1.85 ms
-                       # per culled evaluation, in two levels in 2.0 ms (both grow < 1.2x from one row to four)
+BLOCKS_FROM = 8_192    # ... in grids of more cells (~500k points and up). A culled evaluation of the 2M
+                       # temple's row, grown from one row's part of the scene (10k cells) to all of it (31k):
+                       # 0.98-1.17x in two levels (5 runs), 0.99-1.46x testing every cell (7 runs), ~2 ms either way
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
 MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would cost more than they save
 
