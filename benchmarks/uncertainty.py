@@ -99,7 +99,8 @@ def run_case(name: str, reps: int, n: int, case: dict | None = None) -> dict:
             if e:
                 z[k].append(d / e)
     rows = [{"parameter": k, "within_2se": hits[k] / max(used, 1),
-             "rms_z": float(np.sqrt(np.mean(np.square(z[k])))) if z[k] else None} for k in truth]
+             "rms_z": float(np.sqrt(np.mean(np.square(z[k])))) if z[k] else None,
+             "mean_z": float(np.mean(z[k])) if z[k] else None} for k in truth]  # a bias shows in the mean
     return {"model": name, "reps": reps, "points": n, "used": used, "wrong_count": wrong, "wrong_counts": wrong_counts,
             "failed": failed,
             "median_fit_s": float(np.median(times)), "parameters": rows,

@@ -4,8 +4,9 @@ parameter, for the column row and the stairway. The default suite runs a short r
 repetitions) and a short flight (6) at 10k points, with fixed seeds, so the outcome is
 reproducible; the `slow` test is benchmarks/uncertainty.py's full cases, 50 repetitions each.
 
-Too large an error passes: the stairway's edge-held parameters (origin, heading, going) come out
-10-30x their actual scatter. An edge's place converges as 1/n, not the sandwich's 1/sqrt(n)."""
+Too large an error passes: the stairway's origin, heading and going come out 10-30x their actual
+scatter, from XLA's jitted forward-mode tangents, which are wrong for this model (see
+compiler.native.Native.sq_gradients and fit.uncertainty.standard_errors)."""
 import math
 import sys
 from pathlib import Path

@@ -198,6 +198,29 @@ class Native:
         _run(kern, tab, soa, inv, jobs)
         return out.sum(axis=0) + np.asarray(extra, float)
 
+    def sq_gradients(self, theta, points, basis, h: float = 1e-6):
+        """(u (n,), G (k, n)): the points' squared distances to the model at theta and their
+        derivatives along the k rows of `basis`, by central differences of step h (m, rad; u is
+        smooth where the points are): one table for the 2 k + 1 candidates and 2 k + 1 passes
+        of the distance kernel. On XLA CPU the jitted forward-mode tangents that the Gauss-Newton
+        curvature (fit.objective) and the standard errors (fit.uncertainty) sum come out wrong
+        for a stairway (zero for a third of the points near a flight, and different again at
+        another optimisation level); these agree with JAX's eager forward mode to 1e-9 for every
+        standard model (tests/test_native.py). Neither uses them yet: see
+        fit.uncertainty.standard_errors for why. None where the kernel is not available."""
+        theta, basis = np.asarray(theta, float), np.atleast_2d(np.asarray(basis, float))
+        k, n = len(basis), len(points)
+        if self.kernel(True, True) is None:
+            return None
+        if n == 0:
+            return np.zeros(0), np.zeros((k, 0))
+        rows = np.vstack([theta[None], theta + h * basis, theta - h * basis])
+        tab, extra = self.table(rows, 1.0, 0.0, n)
+        D = np.empty((2 * k + 1, n))
+        for c in range(2 * k + 1):
+            D[c] = self.sqdistances(rows[c], points, (tab[c:c + 1], extra[c:c + 1]))
+        return D[0], (D[1:k + 1] - D[k + 1:]) / (2 * h)
+
     def value_and_grad(self, theta, points, s2, rho=0.0, h: float = 1e-6):
         """(F, dF/dtheta) in float64, the gradient by central differences of step h (m, rad): one
         call for the 2 dim + 1 candidates. (The objective is smooth on the scale of sigma, >= 1 mm

@@ -142,9 +142,13 @@ class Objective:
     def curvature(self, theta, points, s2, basis, rho=0.0):
         """(gradient (k,), Gauss-Newton Hessian (k, k), violation) of the robust objective along the
         k rows of `basis` (unit vectors of the free parameters), for fit.polish.newton; the
-        points' part summed over `blocks`."""
+        points' part summed over `blocks` (XLA, forward mode)."""
         pts_part, prior_part = self._curv
         theta, basis = np.asarray(theta, float), np.asarray(basis, float)
+        # on XLA, although for a stairway its jitted tangents are wrong (compiler.native's
+        # sq_gradients are right): with the right curvature the stairway's estimates move, and
+        # its standard errors' coverage (fit.uncertainty, on the same XLA tangents) drops from
+        # 94-100% to 84-88% (benchmarks/uncertainty.py); the two go over together, with the width
         g, H = block_sums(lambda blk, w: pts_part(theta, blk, float(s2), w, basis), points)
         gp, Hp, v = prior_part(theta, float(rho), float(s2), basis)
         return g + np.asarray(gp), H + np.asarray(Hp), float(v)
