@@ -86,6 +86,11 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
                 continue
             d2 = kernel(q.kind)(q.p, to_local(points, q.t - org, q.R))
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
+        # NB: this reduction's forward-mode tangent is wrong under jit for the stairway (JAX's
+        # reduce_min JVP picks the rows equal to the fused result, which XLA recomputes with other
+        # rounding: no row matches, the tangent is 0 for ~30% of the points near a flight). A
+        # pairwise jnp.minimum fold makes jit equal eager for every standard model; it waits for
+        # the stairway width's standard errors (fit.uncertainty.standard_errors), which it exposes
         return jnp.min(jnp.stack(rows), axis=0)
 
     def feet(theta, points):
@@ -106,6 +111,11 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
             else:
                 d2 = kernel(q.kind)(q.p, loc)
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
+        # NB: this reduction's forward-mode tangent is wrong under jit for the stairway (JAX's
+        # reduce_min JVP picks the rows equal to the fused result, which XLA recomputes with other
+        # rounding: no row matches, the tangent is 0 for ~30% of the points near a flight). A
+        # pairwise jnp.minimum fold makes jit equal eager for every standard model; it waits for
+        # the stairway width's standard errors (fit.uncertainty.standard_errors), which it exposes
         return jnp.min(jnp.stack(rows), axis=0)
 
     def violation(theta):

@@ -205,7 +205,8 @@ class Native:
         of the distance kernel. On XLA CPU the jitted forward-mode tangents that the Gauss-Newton
         curvature (fit.objective) and the standard errors (fit.uncertainty) sum come out wrong
         for a stairway (zero for a third of the points near a flight, and different again at
-        another optimisation level); these agree with JAX's eager forward mode to 1e-9 for every
+        another optimisation level: the min over its parts' rows in compiler.lower's sqdistance,
+        whose JVP tests equality with XLA's recomputed result); these agree with JAX's eager forward mode to 1e-9 for every
         standard model (tests/test_native.py). Neither uses them yet: see
         fit.uncertainty.standard_errors for why. None where the kernel is not available."""
         theta, basis = np.asarray(theta, float), np.atleast_2d(np.asarray(basis, float))

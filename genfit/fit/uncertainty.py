@@ -39,8 +39,8 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
         out[free] = np.inf
         return out
     # XLA's forward mode, although for a stairway its jitted tangents are wrong (a third of the
-    # points' zero: Native.sq_gradients), which makes its origin, heading and going errors 10-30x
-    # too large; with the native ones (`moments`) those are right, but the width's come out ~2x
+    # points' zero: Native.sq_gradients; the cause is in compiler.lower's sqdistance), which makes
+    # its origin, heading and going errors 10-30x too large; with the native ones (`moments`) those are right, but the width's come out ~2x
     # too small (12 short flights: rms z 2.1, 9/12 within 2 stderr): an extent held by its edges,
     # where the sandwich's regularity fails. These stay until that is solved.
     f = _moments(problem.sqdistance)
