@@ -11,7 +11,6 @@ from conftest import scan_of
 from genfit.compiler import native
 from genfit.compiler.lower import compile_problem
 from genfit.fit.objective import make_objective, native_of, sqdistances
-from genfit.fit.uncertainty import moments
 from genfit.jaxcfg import jax, jnp
 from genfit.load import load_model
 from genfit.problem import ScanInfo
@@ -73,9 +72,8 @@ def test_native_values_equal_the_xla_objective(model):
         v0, g0 = xla(lambda: obj.value_and_grad(th[0], rel, sigma ** 2, 3.0))
         assert abs(v - v0) <= 1e-12 * abs(v0)
         np.testing.assert_allclose(g, g0, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(g0).max()))
-        # the squared distances' gradients by central differences of the native kernel, and the
-        # standard errors' moments from them, against JAX's forward mode run eagerly (jitted,
-        # XLA CPU gets the stairway's tangents wrong: see Native.sq_gradients)
+        # the squared distances' gradients by central differences of the native kernel, against
+        # JAX's forward mode run eagerly (jitted, the stairway's are wrong: see compiler.lower)
         free = ~pb.spec.integrality() & (hi > lo)
         basis = np.eye(len(lo))[free]
         for t in th[:2]:
@@ -85,9 +83,6 @@ def test_native_values_equal_the_xla_objective(model):
             u, G = native_of(pb).sq_gradients(t, rel, basis)
             np.testing.assert_allclose(u, u0, rtol=1e-10, atol=1e-18)
             np.testing.assert_allclose(G, G0, rtol=1e-5, atol=1e-7 * max(1.0, np.abs(G0).max()))
-            want = moments(u0, G0, sigma ** 2, (2.5 * sigma) ** 2)
-            for a, b in zip(moments(u, G, sigma ** 2, (2.5 * sigma) ** 2), want):
-                np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6 * max(1.0, np.abs(b).max()))
     for t in th[:4]:  # the native distances (pool.dist_fn, the grid, the near sets)
         d2 = sqdistances(pb, t, rel)
         np.testing.assert_allclose(d2, np.asarray(pb.sqdistance(t, rel)), rtol=1e-10, atol=1e-18)

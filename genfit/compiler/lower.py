@@ -89,8 +89,12 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         # NB: this reduction's forward-mode tangent is wrong under jit for the stairway (JAX's
         # reduce_min JVP picks the rows equal to the fused result, which XLA recomputes with other
         # rounding: no row matches, the tangent is 0 for ~30% of the points near a flight). A
-        # pairwise jnp.minimum fold makes jit equal eager for every standard model; it waits for
-        # the stairway width's standard errors (fit.uncertainty.standard_errors), which it exposes
+        # pairwise jnp.minimum fold makes jit equal eager for every standard model. Newton's
+        # curvature (fit.objective) and the standard errors (fit.uncertainty) sum these tangents:
+        # with the fold, the stairway's origin, heading, rise and going errors come out calibrated
+        # but its width's ~2x too small (an extent held by its edges, where the sandwich fails),
+        # and with the right curvature alone the coverage drops from 94-100% to 84-88%
+        # (benchmarks/uncertainty.py). The fold waits for a sound error for such extents.
         return jnp.min(jnp.stack(rows), axis=0)
 
     def feet(theta, points):
@@ -111,12 +115,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
             else:
                 d2 = kernel(q.kind)(q.p, loc)
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
-        # NB: this reduction's forward-mode tangent is wrong under jit for the stairway (JAX's
-        # reduce_min JVP picks the rows equal to the fused result, which XLA recomputes with other
-        # rounding: no row matches, the tangent is 0 for ~30% of the points near a flight). A
-        # pairwise jnp.minimum fold makes jit equal eager for every standard model; it waits for
-        # the stairway width's standard errors (fit.uncertainty.standard_errors), which it exposes
-        return jnp.min(jnp.stack(rows), axis=0)
+        return jnp.min(jnp.stack(rows), axis=0)  # the same tangent fault as sqdistance's (see there)
 
     def violation(theta):
         """Sum of the amounts by which `require` constraints are violated (0 when all hold)."""

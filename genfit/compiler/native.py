@@ -127,8 +127,8 @@ class Native:
             return out
         tab, _ = self.table(np.asarray(theta, float)[None], 1.0, 0.0, n) if table is None else table
         tab = np.ascontiguousarray(np.asarray(tab, np.float64))
-        cuts = np.linspace(0, n, THREADS + 1).astype(int) if THREADS > 1 and n >= 8192 * THREADS else np.array([0, n])
-        _run(kern, tab, self._soa(points, True), 1.0, [(0, 1, int(a), int(b), out[a:b]) for a, b in zip(cuts[:-1], cuts[1:])])
+        shares = _shares(n) if THREADS > 1 and n >= 8192 * THREADS else [(0, n)]
+        _run(kern, tab, self._soa(points, True), 1.0, [(0, 1, a, b, out[a:b]) for a, b in shares])
         return out
 
     def _soa(self, points, double: bool):
@@ -156,12 +156,10 @@ class Native:
         inv, S, n = ft(1.0 / float(s2)), len(thetas), len(points)
         if THREADS > 1 and S >= 2 * THREADS:  # contiguous shares of the candidates, the first scored here
             out = np.zeros((1, S))
-            cuts = np.linspace(0, S, THREADS + 1).astype(int)
-            jobs = [(int(a), int(b), 0, n, out[0]) for a, b in zip(cuts[:-1], cuts[1:])]
+            jobs = [(a, b, 0, n, out[0]) for a, b in _shares(S)]
         elif THREADS > 1 and n >= 8192 * THREADS:  # a few candidates on many points: shares of the points
             out = np.zeros((THREADS, S))
-            cuts = np.linspace(0, n, THREADS + 1).astype(int)
-            jobs = [(0, S, int(a), int(b), out[t]) for t, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
+            jobs = [(0, S, a, b, out[t]) for t, (a, b) in enumerate(_shares(n))]
         else:
             out = np.zeros((1, S))
             jobs = [(0, S, 0, n, out[0])]
@@ -187,8 +185,7 @@ class Native:
         r0, r1 = np.asarray(r0, np.int64), np.asarray(r1, np.int64)
         if THREADS > 1 and S >= 2 * THREADS:  # shares of the candidates
             out = np.zeros((1, S))
-            cuts = np.linspace(0, S, THREADS + 1).astype(int)
-            jobs = [(int(a), int(b), r0, r1, out[0]) for a, b in zip(cuts[:-1], cuts[1:])]
+            jobs = [(a, b, r0, r1, out[0]) for a, b in _shares(S)]
         else:  # shares of the ranges, of about as many points each
             out = np.zeros((THREADS, S))
             acc = np.cumsum(r1 - r0)
@@ -202,13 +199,11 @@ class Native:
         """(u (n,), G (k, n)): the points' squared distances to the model at theta and their
         derivatives along the k rows of `basis`, by central differences of step h (m, rad; u is
         smooth where the points are): one table for the 2 k + 1 candidates and 2 k + 1 passes
-        of the distance kernel. On XLA CPU the jitted forward-mode tangents that the Gauss-Newton
-        curvature (fit.objective) and the standard errors (fit.uncertainty) sum come out wrong
-        for a stairway (zero for a third of the points near a flight, and different again at
-        another optimisation level: the min over its parts' rows in compiler.lower's sqdistance,
-        whose JVP tests equality with XLA's recomputed result); these agree with JAX's eager forward mode to 1e-9 for every
-        standard model (tests/test_native.py). Neither uses them yet: see
-        fit.uncertainty.standard_errors for why. None where the kernel is not available."""
+        of the distance kernel. They agree with JAX's eager forward mode to 1e-9 for every
+        standard model (tests/test_native.py), where the jitted tangents that the Gauss-Newton
+        curvature and the standard errors sum are wrong for a stairway (see the note in
+        compiler.lower's sqdistance); nothing uses them yet. None where the kernel is not
+        available."""
         theta, basis = np.asarray(theta, float), np.atleast_2d(np.asarray(basis, float))
         k, n = len(basis), len(points)
         if self.kernel(True, True) is None:
@@ -234,6 +229,12 @@ class Native:
             return None
         k = len(theta)
         return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
+
+
+def _shares(n: int) -> list[tuple[int, int]]:
+    """range(n) cut into THREADS contiguous shares (a, b)."""
+    cuts = np.linspace(0, n, THREADS + 1).astype(int)
+    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
 
 
 def _run(kern, tab, pts, inv, jobs) -> None:

@@ -17,6 +17,7 @@ sits at FAR in those arrays, where its term is exactly 1 like a culled point's.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,17 +72,6 @@ class CellGrid:
         ijk = np.floor((self.sorted[starts] - self.lo) / self.h)
         self.centres = self.lo + (ijk + 0.5) * self.h
         self.radius = self.h * np.sqrt(3) / 2   # half-diagonal of a cell
-        # blocks of SUPER^3 cells, tested first: a scene's cells far from the model are passed
-        # over a block at a time (the 2M temple: ~1,000 blocks for 31,000 cells)
-        sijk = (ijk // SUPER).astype(np.int64)
-        sdims = sijk.max(axis=0) + 1 if len(sijk) else np.ones(3, np.int64)
-        skey = (sijk[:, 0] * sdims[1] + sijk[:, 1]) * sdims[2] + sijk[:, 2]
-        self.block_cells = np.argsort(skey, kind="stable")  # cell indices, block by block
-        sk = skey[self.block_cells]
-        self.block_starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]]) if len(sk) else np.zeros(0, int)
-        self.block_counts = np.diff(np.r_[self.block_starts, len(sk)])
-        self.block_centres = self.lo + (sijk[self.block_cells[self.block_starts]] + 0.5) * (SUPER * self.h)
-        self.block_radius = SUPER * self.radius
         self.alive = np.ones(n, bool)           # by sorted position
         self.n_alive = n
         self._inv = None                        # cloud index -> sorted position, when first needed
@@ -129,6 +119,20 @@ class CellGrid:
         r0, r1 = self.starts[first], self.starts[last] + self.counts[last]
         return r0, r1, int(np.sum(r1 - r0))
 
+    @functools.cached_property
+    def _blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(cell indices block by block, each block's first place in them and its count, its
+        centre) of the blocks of SUPER^3 cells that kept_cells tests first (the 2M temple: ~1,000
+        blocks for 31,000 cells)."""
+        sijk = np.floor((self.centres - self.lo) / (SUPER * self.h)).astype(np.int64)
+        sdims = sijk.max(axis=0) + 1
+        skey = (sijk[:, 0] * sdims[1] + sijk[:, 1]) * sdims[2] + sijk[:, 2]
+        cells = np.argsort(skey, kind="stable")
+        sk = skey[cells]
+        starts = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
+        centres = self.lo + (sijk[cells[starts]] + 0.5) * (SUPER * self.h)
+        return cells, starts, np.diff(np.r_[starts, len(sk)]), centres
+
     def kept_cells(self, distance, cut: float) -> np.ndarray:
         """The cells (ascending indices) that may hold a point within `cut` of the model whose
         distance function is `distance(points (m, 3)) -> (m,)`: those whose centre lies within
@@ -138,11 +142,12 @@ class CellGrid:
             return np.zeros(0, np.int64)
         if self.n_cells <= BLOCKS_FROM:
             return np.flatnonzero(distance(self.centres) <= cut + self.radius)
-        kb = np.flatnonzero(distance(self.block_centres) <= cut + self.block_radius)
+        order, starts, counts, centres = self._blocks
+        kb = np.flatnonzero(distance(centres) <= cut + SUPER * self.radius)
         if len(kb) == 0:
             return np.zeros(0, np.int64)
-        c = self.block_counts[kb]
-        cells = self.block_cells[np.repeat(self.block_starts[kb] - np.cumsum(c) + c, c) + np.arange(int(c.sum()))]
+        c = counts[kb]
+        cells = order[np.repeat(starts[kb] - np.cumsum(c) + c, c) + np.arange(int(c.sum()))]
         return np.sort(cells[distance(self.centres[cells]) <= cut + self.radius])
 
     def candidates(self, keep: np.ndarray) -> np.ndarray:

@@ -145,10 +145,7 @@ class Objective:
         points' part summed over `blocks` (XLA, forward mode)."""
         pts_part, prior_part = self._curv
         theta, basis = np.asarray(theta, float), np.asarray(basis, float)
-        # on XLA, although for a stairway its jitted tangents are wrong (compiler.native's
-        # sq_gradients are right): with the right curvature the stairway's estimates move, and
-        # its standard errors' coverage (fit.uncertainty, on the same XLA tangents) drops from
-        # 94-100% to 84-88% (benchmarks/uncertainty.py); the two go over together, with the width
+        # a stairway's tangents here are wrong, and stay so for now: see compiler.lower's sqdistance
         g, H = block_sums(lambda blk, w: pts_part(theta, blk, float(s2), w, basis), points)
         gp, Hp, v = prior_part(theta, float(rho), float(s2), basis)
         return g + np.asarray(gp), H + np.asarray(Hp), float(v)
@@ -223,12 +220,10 @@ def culled_value(problem: FitProblem, theta, grid, s2: float, rho: float = 0.0,
     full scan to within exp(-36) per point. double: float64 (the polish's), else float32 (the
     search's)."""
     nat = native_of(problem)
-    if nat is None or nat.kernel(double) is None:
+    if nat is None or nat.kernel(double) is None or nat.kernel(True, True) is None:
         return None
     theta = np.asarray(theta, float)[None]
     tab = nat.table(theta, s2, rho, grid.n_alive)  # the parts' frames, once for the cells and their points
-    if nat.kernel(True, True) is None:
-        return None
     r0, r1, m = grid.ranges(lambda q: np.sqrt(nat.sqdistances(theta[0], q, tab)), CULL_SIGMAS * math.sqrt(s2))
     v = nat.ranged_values(theta, grid.soa(double), r0, r1, s2, rho, grid.n_alive, double, tab)
     return None if v is None else float(v[0]) + grid.n_alive - m

@@ -26,7 +26,8 @@ def instance_of(problem: FitProblem, theta, points, eps: float, sigma: float, id
     spec = problem.spec
     lo, hi = spec.bounds()
     d = dist_fn(problem, theta)(points) if d is None else d
-    inl = d < INLIER_SIGMAS * sigma
+    thr = INLIER_SIGMAS * sigma
+    inl = d < thr
     near = d < CULL_SIGMAS * sigma  # beyond, a point carries exp(-36) of the score and no error weight
     if not near.all():  # a whole cloud (one instance, no grid): the near points alone from here on
         points, d = points[near], d[near]
@@ -45,7 +46,7 @@ def instance_of(problem: FitProblem, theta, points, eps: float, sigma: float, id
     parts = [{"label": f"{problem.model}_{idx}/{q['label']}", "class": q["class"], "primitive": q["primitive"]}
              for q in problem.parts(theta)]
     n_in = int(inl.sum())
-    rms = float(np.sqrt(np.mean(d[d < INLIER_SIGMAS * sigma] ** 2))) if n_in else None
+    rms = float(np.sqrt(np.mean(d[d < thr] ** 2))) if n_in else None  # d: the near points' by now
     inst = Instance(f"{problem.model}_{idx}", spec.to_user(theta), stderr, score, n_in, rms, parts)
     return inst, inl
 

@@ -139,7 +139,7 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
 
     def score(theta, pts, rho):
         """Objective over all of `pts` at the noise level: far points count 1 each (robust)."""
-        near = _near(problem, theta, pts, 6 * sigma_f)
+        near = _near(problem, theta, pts, CULL_SIGMAS * sigma_f)
         v = float(obj.value(theta, near, sigma_f ** 2, rho))
         return v + (len(pts) - len(near) if cfg.objective == "robust" else 0)
 

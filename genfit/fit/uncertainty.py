@@ -38,31 +38,14 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     if not free.any() or len(near) <= k:
         out[free] = np.inf
         return out
-    # XLA's forward mode, although for a stairway its jitted tangents are wrong (a third of the
-    # points' zero: Native.sq_gradients; the cause is in compiler.lower's sqdistance), which makes
-    # its origin, heading and going errors 10-30x too large; with the native ones (`moments`) those are right, but the width's come out ~2x
-    # too small (12 short flights: rms z 2.1, 9/12 within 2 stderr): an extent held by its edges,
-    # where the sandwich's regularity fails. These stay until that is solved.
+    # a stairway's jitted tangents are wrong (its origin, heading and going errors 10-30x too
+    # large), and stay so for now: see compiler.lower's sqdistance
     f = _moments(problem.sqdistance)
     th, basis = jnp.asarray(theta, float), jnp.asarray(np.eye(dim)[free])
     # a few fixed block sizes: one compilation per model (objective.blocks)
     sums = block_sums(lambda blk, w: f(th, blk, w, basis, float(sigma) ** 2, (INLIER * sigma) ** 2), near)
     out[free] = errors_from_moments(*sums, k)
     return out
-
-
-def moments(u: np.ndarray, G: np.ndarray, s2: float, t2: float) -> tuple:
-    """errors_from_moments' sums (H, B, L, ss, n_inl) from the points' squared distances u (n,)
-    and their gradients G (k, n), as _moments computes them on XLA."""
-    inv = 1.0 / (4 * np.maximum(u, 1e-30))                     # J J^T = J2 J2^T / (4 d^2)
-    e = np.exp(-u / s2)
-    dpsi = 2 / s2 * (1 - 2 * u / s2) * e                       # rho''(d)
-    psi2 = (2 / s2 * e) ** 2 * u                               # rho'(d)^2
-    inl = u < t2
-
-    def gram(c):
-        return (G * c) @ G.T
-    return gram(inv * dpsi), gram(inv * psi2), gram(inv * inl), float(np.sum(u[inl])), float(np.sum(inl))
 
 
 @functools.lru_cache(maxsize=32)
