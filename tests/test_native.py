@@ -73,13 +73,18 @@ def test_native_values_equal_the_xla_objective(model):
         assert abs(v - v0) <= 1e-12 * abs(v0)
         np.testing.assert_allclose(g, g0, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(g0).max()))
         # the squared distances' gradients by central differences of the native kernel, against
-        # JAX's forward mode run eagerly (jitted, the stairway's are wrong: see compiler.lower)
+        # JAX's forward mode run eagerly, and that against the jitted forward mode that the
+        # curvature and the standard errors sum (a stairway's were 0 for a third of the points
+        # near it: see compiler.lower.min_rows)
+        jvp = jax.jit(lambda q, b: jax.jvp(lambda r: pb.sqdistance(r, P), (q,), (b,))[1])
         free = ~pb.spec.integrality() & (hi > lo)
         basis = np.eye(len(lo))[free]
         for t in th[:2]:
             u0 = np.asarray(pb.sqdistance(jnp.asarray(t), P))
             G0 = np.stack([np.asarray(jax.jvp(lambda q: pb.sqdistance(q, P), (jnp.asarray(t),), (jnp.asarray(b),))[1])
                            for b in basis])
+            G1 = np.stack([np.asarray(jvp(jnp.asarray(t), jnp.asarray(b))) for b in basis])
+            np.testing.assert_allclose(G1, G0, rtol=1e-6, atol=1e-9 * max(1.0, np.abs(G0).max()))
             u, G = native_of(pb).sq_gradients(t, rel, basis)
             np.testing.assert_allclose(u, u0, rtol=1e-10, atol=1e-18)
             np.testing.assert_allclose(G, G0, rtol=1e-5, atol=1e-7 * max(1.0, np.abs(G0).max()))

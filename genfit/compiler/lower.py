@@ -86,16 +86,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
                 continue
             d2 = kernel(q.kind)(q.p, to_local(points, q.t - org, q.R))
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
-        # NB: this reduction's forward-mode tangent is wrong under jit for the stairway (JAX's
-        # reduce_min JVP picks the rows equal to the fused result, which XLA recomputes with other
-        # rounding: no row matches, the tangent is 0 for ~30% of the points near a flight). A
-        # pairwise jnp.minimum fold makes jit equal eager for every standard model. Newton's
-        # curvature (fit.objective) and the standard errors (fit.uncertainty) sum these tangents:
-        # with the fold, the stairway's origin, heading, rise and going errors come out calibrated
-        # but its width's ~2x too small (an extent held by its edges, where the sandwich fails),
-        # and with the right curvature alone the coverage drops from 94-100% to 84-88%
-        # (benchmarks/uncertainty.py). The fold waits for a sound error for such extents.
-        return jnp.min(jnp.stack(rows), axis=0)
+        return min_rows(rows)
 
     def feet(theta, points):
         """The closest-point searches' results for the points, one array per part that has one
@@ -115,7 +106,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
             else:
                 d2 = kernel(q.kind)(q.p, loc)
             rows.append(d2 if q.mask is True else jnp.where(q.mask, d2, FAR))
-        return jnp.min(jnp.stack(rows), axis=0)  # the same tangent fault as sqdistance's (see there)
+        return min_rows(rows)
 
     def violation(theta):
         """Sum of the amounts by which `require` constraints are violated (0 when all hold)."""
@@ -311,3 +302,17 @@ def _check_finite_structure(labels: list[str], program: ir.Program) -> None:
     if not labels:
         raise ModelError(f"model '{program.main.name}' has no parts within its parameter bounds",
                          program.main.span)
+
+
+
+def min_rows(rows: list):
+    """The elementwise minimum of the parts' squared-distance rows, as a pairwise jnp.minimum
+    fold. Not jnp.min over the stacked rows: that reduction's forward-mode tangent passes on the
+    tangent of the rows *equal* to its result, and under jit XLA recomputes the fused rows with
+    other rounding, so for ~30% of the points near a stairway no row matched and the tangent was
+    0 (the Gauss-Newton curvature and the standard errors sum these tangents: its origin, heading
+    and going errors came out 10-30x too large; tests/test_native.py compares jit and eager)."""
+    best = rows[0]
+    for r in rows[1:]:
+        best = jnp.minimum(best, r)
+    return best

@@ -145,7 +145,6 @@ class Objective:
         points' part summed over `blocks` (XLA, forward mode)."""
         pts_part, prior_part = self._curv
         theta, basis = np.asarray(theta, float), np.asarray(basis, float)
-        # a stairway's tangents here are wrong, and stay so for now: see compiler.lower's sqdistance
         g, H = block_sums(lambda blk, w: pts_part(theta, blk, float(s2), w, basis), points)
         gp, Hp, v = prior_part(theta, float(rho), float(s2), basis)
         return g + np.asarray(gp), H + np.asarray(Hp), float(v)

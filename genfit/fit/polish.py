@@ -37,14 +37,15 @@ SMALL_STEPS = 3  # newton stops after this many steps in a row that gain less th
 
 def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo: np.ndarray,
            hi: np.ndarray, integrality: np.ndarray, rho: float = 0.0, max_iter: int = 30,
-           tol: float = 1e-6) -> tuple[np.ndarray, float]:
+           tol: float = 1e-6, reach: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt on the robust objective's Gauss-Newton Hessian (Objective.curvature),
     for a start already near the optimum: the last polish on every point near the model, where
     one L-BFGS step costs one forward pass per parameter too but L-BFGS needs 20-100 of them from
     a start without curvature, and this 3-6. A step is taken only if the objective (float64) goes
     down; it stops when a step gains less than `tol` (each point weighs at most 1: a shift of
     0.01 standard errors gains ~5e-5). Falls back to `polish` where the start violates a
-    `require` or the objective has no curvature (least squares)."""
+    `require` or the objective has no curvature (least squares). reach (dim,): the most one step
+    may move each component (`step_reach`); a longer step is scaled down whole."""
     free = ~integrality & (hi > lo)
     if obj._curv is None or not free.any():
         return polish(obj, theta, points, s2, lo, hi, integrality, rho=rho)
@@ -64,6 +65,8 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
+            if reach is not None:
+                step = step / max(1.0, float(np.max(np.abs(step) / reach[free])))
             xn = x.copy()
             xn[free] = np.clip(x[free] + step, lo[free], hi[free])
             fn = float(obj.value(xn, points, s2, rho))
@@ -80,3 +83,18 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
         if gained is None or (gained < tol and damped <= 1e-2) or small >= SMALL_STEPS:
             break
     return x, f0
+
+
+REACH_SIGMAS = 2.0  # a polishing step moves no surface by more than this many noise levels
+
+
+def step_reach(problem, sigma: float, points: np.ndarray) -> np.ndarray:
+    """The most one Newton step may move each component of theta: REACH_SIGMAS sigma for lengths,
+    that over the points' radius about their centre for angles (their lever), unbounded for the
+    rest. A polish at the noise level is a local one: the few points just past an extent's edge
+    hold it so weakly (a stair's width: ~3 points) that an undamped Gauss-Newton step jumps it
+    by centimetres to wherever stray points happen to pay for more area (fit.final)."""
+    lever = float(np.max(np.linalg.norm(points - points.mean(0), axis=1))) if len(points) else 1.0
+    per = {"length": 1.0, "vec2": 1.0, "vec3": 1.0, "angle": 1.0 / max(lever, 1e-9)}
+    return np.concatenate([np.full(p.size, REACH_SIGMAS * sigma * per.get(p.type, np.inf))
+                           for p in problem.spec.free]) if problem.spec.free else np.zeros(0)

@@ -25,7 +25,8 @@ def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np
 
 
 def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray, sigma: float, t: float,
-          lo, hi, integ, max_parts: int = 3, rho: float = 0.0) -> tuple[np.ndarray, list[str]]:
+          lo, hi, integ, max_parts: int = 3, rho: float = 0.0,
+          reach=None) -> tuple[np.ndarray, list[str]]:
     """Repeated parts at a row's end with hardly any data of their own (under moves.WEAK of their
     siblings' median inliers within t, the inlier distance) are taken off and the rest polished
     again at sigma (with the area prior's density rho). The objective can prefer them: an open
@@ -45,5 +46,5 @@ def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray
         if cand is None:
             break
         pruned.append(problem.part_labels[weak])
-        theta, _ = newton(obj, cand, near, sigma ** 2, lo, hi, integ, rho=rho)
+        theta, _ = newton(obj, cand, near, sigma ** 2, lo, hi, integ, rho=rho, reach=reach)
     return theta, pruned

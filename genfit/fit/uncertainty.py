@@ -38,8 +38,6 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     if not free.any() or len(near) <= k:
         out[free] = np.inf
         return out
-    # a stairway's jitted tangents are wrong (its origin, heading and going errors 10-30x too
-    # large), and stay so for now: see compiler.lower's sqdistance
     f = _moments(problem.sqdistance)
     th, basis = jnp.asarray(theta, float), jnp.asarray(np.eye(dim)[free])
     # a few fixed block sizes: one compilation per model (objective.blocks)
