@@ -200,9 +200,8 @@ class Native:
         derivatives along the k rows of `basis`, by central differences of step h (m, rad; u is
         smooth where the points are): one table for the 2 k + 1 candidates and 2 k + 1 passes
         of the distance kernel. They agree with JAX's eager forward mode to 1e-9 for every
-        standard model (tests/test_native.py); nothing uses them yet (the Gauss-Newton curvature
-        and the standard errors take XLA's forward mode). None where the kernel is not
-        available."""
+        standard model (tests/test_native.py): the Gauss-Newton curvature (fit.objective) and
+        the standard errors (fit.uncertainty) sum them. None where the kernel is not available."""
         theta, basis = np.asarray(theta, float), np.atleast_2d(np.asarray(basis, float))
         k, n = len(basis), len(points)
         if self.kernel(True, True) is None:

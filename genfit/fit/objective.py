@@ -142,10 +142,20 @@ class Objective:
     def curvature(self, theta, points, s2, basis, rho=0.0):
         """(gradient (k,), Gauss-Newton Hessian (k, k), violation) of the robust objective along the
         k rows of `basis` (unit vectors of the free parameters), for fit.polish.newton; the
-        points' part summed over `blocks` (XLA, forward mode)."""
+        points' part from the native kernel's squared distances and their central differences
+        (Native.sq_gradients: on the 2M temple's row 0.03 s where XLA's forward mode over
+        `blocks` took 0.13 s), else XLA's."""
         pts_part, prior_part = self._curv
         theta, basis = np.asarray(theta, float), np.asarray(basis, float)
-        g, H = block_sums(lambda blk, w: pts_part(theta, blk, float(s2), w, basis), points)
+        nat = self._nat()
+        ug = nat.sq_gradients(theta, points, basis) if nat is not None else None
+        if ug is not None:
+            u, G = ug
+            r = np.exp(-u / s2) / s2                                  # rho'(u)
+            c = r * (0.5 / np.maximum(u, 1e-30) - 1.0 / s2)           # rho'/(2u) + rho''
+            g, H = G @ r, (G * c) @ G.T
+        else:
+            g, H = block_sums(lambda blk, w: pts_part(theta, blk, float(s2), w, basis), points)
         gp, Hp, v = prior_part(theta, float(rho), float(s2), basis)
         return g + np.asarray(gp), H + np.asarray(Hp), float(v)
 

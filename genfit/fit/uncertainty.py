@@ -15,7 +15,7 @@ import functools
 
 import numpy as np
 
-from genfit.fit.objective import block_sums, distances
+from genfit.fit.objective import block_sums, distances, native_of
 from genfit.jaxcfg import jax, jnp
 from genfit.problem import FitProblem
 
@@ -38,10 +38,17 @@ def standard_errors(problem: FitProblem, theta: np.ndarray, points: np.ndarray, 
     if not free.any() or len(near) <= k:
         out[free] = np.inf
         return out
-    f = _moments(problem.sqdistance)
-    th, basis = jnp.asarray(theta, float), jnp.asarray(np.eye(dim)[free])
-    # a few fixed block sizes: one compilation per model (objective.blocks)
-    sums = block_sums(lambda blk, w: f(th, blk, w, basis, float(sigma) ** 2, (INLIER * sigma) ** 2), near)
+    basis = np.eye(dim)[free]
+    nat = native_of(problem)
+    ug = nat.sq_gradients(theta, near, basis) if nat is not None else None
+    if ug is not None:  # the native kernel's distances and central differences (as Objective.curvature)
+        sums = _moment_sums(*ug, float(sigma) ** 2, (INLIER * sigma) ** 2)
+    else:
+        f = _moments(problem.sqdistance)
+        th = jnp.asarray(theta, float)
+        # a few fixed block sizes: one compilation per model (objective.blocks)
+        sums = block_sums(lambda blk, w: f(th, blk, w, jnp.asarray(basis), float(sigma) ** 2, (INLIER * sigma) ** 2),
+                          near)
     out[free] = errors_from_moments(*sums, k)
     return out
 
@@ -65,6 +72,17 @@ def _moments(sq):
             return jnp.stack([jnp.stack([jnp.sum(c * a * b) for b in cols]) for a in cols])
         return gram(inv * dpsi), gram(inv * psi2), gram(inv * inl), jnp.sum(inl * u), jnp.sum(inl)
     return jax.jit(f)
+
+
+def _moment_sums(u: np.ndarray, G: np.ndarray, s2: float, t2: float):
+    """`_moments`' sums from the squared distances u (n,) and their gradients G (k, n)."""
+    inv = 1.0 / (4 * np.maximum(u, 1e-30))
+    e = np.exp(-u / s2)
+    dpsi = 2 / s2 * (1 - 2 * u / s2) * e
+    psi2 = (2 / s2 * e) ** 2 * u
+    inl = (u < t2).astype(float)
+    return ((G * (inv * dpsi)) @ G.T, (G * (inv * psi2)) @ G.T, (G * (inv * inl)) @ G.T,
+            float(np.sum(inl * u)), float(np.sum(inl)))
 
 
 def sandwich_errors(J: np.ndarray, d: np.ndarray, sigma: float) -> np.ndarray:
