@@ -117,7 +117,7 @@ def test_overlapping_and_inactive_row_instances_are_exact():
         want = (1 - np.exp(-d2 / sigma ** 2)).sum(axis=1) + np.where(v > 0, len(pts) * (1 + v), 0.0)
         np.testing.assert_allclose(got, want, rtol=2e-5, atol=2e-3)
     nat = native_of(pb)
-    tab, _ = nat._table(th, 0.01, 0.0, float(len(pts)))
+    tab, _ = nat.table(th, 0.01, 0.0, float(len(pts)))
     near = np.asarray(tab)[:, 12 + 5]  # the nearest-only flag of the row's slot
     assert list(near) == [0.0, 1.0, 1.0, 1.0]
 

@@ -39,7 +39,7 @@ _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, fro
     "sphere": lambda p: p[0], "torus": lambda p: p[0] + p[1],
 }
 THREADS = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 8))
-BATCH = 64  # rows of the part table per call of its jitted program (one shape: one trace per problem)
+BATCH = 128  # rows of the part table per call of its jitted program (one shape: one trace per problem)
 _POOL: list = []  # the threads that score the other shares of a generation (the caller scores the first)
 
 
@@ -94,15 +94,18 @@ class Native:
         batches of one size, BATCH (the last padded with its first row): the polish, the moves and
         the search ask for 1, 2, 5, 13, 96 ... candidates, and each new batch size cost a trace,
         a lowering and a compile (0.2-0.35 s each, ~1.5 s of a fresh process's fit when sizes
-        were rounded to powers of two). A batch of 64 costs ~0.1 ms."""
+        were rounded to powers of two). A batch costs ~0.14 ms here (64 rows 0.135 ms, 128 rows
+        0.14-0.24 ms): one call for a search's generation of up to 128 candidates (a row's 90,
+        a flight's 120), where batches of 64 took two, and the table and the terms come back as
+        one array (a conversion from JAX each, ~30 us)."""
         S = len(thetas)
         m = BATCH * max(1, -(-S // BATCH))
         if m > S:
             thetas = np.concatenate([thetas, np.repeat(thetas[:1], m - S, axis=0)])
-        parts = [self._table(thetas[i:i + BATCH], float(s2), float(rho), float(n)) for i in range(0, m, BATCH)]
-        tab = np.concatenate([np.asarray(t) for t, _ in parts])
-        extra = np.concatenate([np.asarray(e) for _, e in parts])
-        return tab[:S], extra[:S]
+        out = [np.asarray(self._table(thetas[i:i + BATCH], float(s2), float(rho), float(n)))
+               for i in range(0, m, BATCH)]
+        out = out[0] if len(out) == 1 else np.concatenate(out)
+        return out[:S, :-1], out[:S, -1]
 
     def preload(self) -> threading.Thread:
         """Load (or compile) the fit's kernels in a thread, while the cloud's noise is measured:
@@ -284,8 +287,8 @@ def build(fast_parts, terms, origin, dim: int) -> Native | None:
     if not structure:
         return None
 
-    def table(thetas, s2, rho, n):
-        return jax.vmap(lambda theta: (row(theta), terms(theta, s2, rho, n)))(thetas)
+    def table(thetas, s2, rho, n):  # the part table with the terms of theta alone as its last column
+        return jax.vmap(lambda theta: jnp.concatenate([row(theta), jnp.reshape(terms(theta, s2, rho, n), (1,))]))(thetas)
     return Native(structure, jax.jit(table))
 
 
