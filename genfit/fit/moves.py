@@ -128,6 +128,17 @@ class IntegerMoves:
             return frames_jacobian(self.frames, th, cont)[b].reshape(-1, len(cont))
 
         u0 = np.clip(cand[cont], lo, hi)
+        # one Gauss-Newton step first: exact for a row's origins (linear in its parameters), and
+        # checked by one more evaluation; scipy's dogbox costs ~1.5 ms of its own per solve (0.5 s
+        # of the 2M temple's extraction). Nonlinear targets, and solutions at a bound, go on to it.
+        r0 = res(u0)
+        x = u0 - np.linalg.lstsq(jac(u0), r0, rcond=None)[0]
+        if np.all(x >= lo) and np.all(x <= hi):
+            if np.linalg.norm(res(x)) <= 1e-9 * max(1.0, float(np.linalg.norm(r0))):
+                out = cand.copy()
+                out[cont] = x
+                return out
+            u0 = x
         try:
             # dogbox: 2 evaluations for these (linear) targets; scipy 1.17's trf stopped at 30, 5e-6 short of a bound
             r = least_squares(res, u0, jac=jac, bounds=(lo, hi), max_nfev=30, method="dogbox")
