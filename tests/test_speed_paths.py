@@ -142,9 +142,11 @@ def test_warm_up_compiles_what_the_polish_then_calls():
     warm.thread.join(timeout=120)
     assert not warm.thread.is_alive()
     warm.stop()
-    nat = native_of(pb)  # with native kernels (compiler.native) value and gradient do not run on XLA
-    kernels = ([] if nat is not None else [obj._block, obj._block_grad, pb.sqdistance, pb.distance]) + \
-        [obj._curv[0], _moments(pb.sqdistance)]
+    # with native kernels (compiler.native) the values, gradients, distances, the curvature's
+    # points' part and the standard errors' sums do not run on XLA
+    nat = native_of(pb)
+    kernels = ([] if nat is not None else [obj._block, obj._block_grad, pb.sqdistance, pb.distance, obj._curv[0],
+                                          _moments(pb.sqdistance)]) + [obj._curv[1]]
     before = [k._cache_size() for k in kernels]
     assert all(n >= 1 for n in before)
     # the warm-up loaded the float64 kernels: sums and distances

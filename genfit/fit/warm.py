@@ -43,9 +43,10 @@ def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: f
     if free.any() and obj._curv is not None:
         basis = np.eye(len(theta))[free]
         yield lambda: obj.curvature(theta, big, s2, basis, rho)
-        th, jb, w = jnp.asarray(theta, float), jnp.asarray(basis), np.ones(len(big))
-        sigma = float(np.sqrt(s2))
-        yield lambda: _moments(problem.sqdistance)(th, big, w, jb, sigma ** 2, (INLIER * sigma) ** 2)
+        if native_of(problem) is None:  # else the standard errors take the native kernel's gradients
+            th, jb, w = jnp.asarray(theta, float), jnp.asarray(basis), np.ones(len(big))
+            sigma = float(np.sqrt(s2))
+            yield lambda: _moments(problem.sqdistance)(th, big, w, jb, sigma ** 2, (INLIER * sigma) ** 2)
     if problem.part_frames is not None and any("[" in lab for lab in problem.part_labels):
         yield lambda: over_blocks(lambda q: problem.part_sqdistance(theta, q).T, big)
 
