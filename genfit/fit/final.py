@@ -38,7 +38,7 @@ def final_polish(problem: FitProblem, obj: Objective, moves, theta, points: np.n
     # and a converged polish followed them: 3 of 12 short flights came out 4-5 cm too wide. At 3x
     # none of 50 flights did, and the row's radii stay within one standard error (mean z -0.2).
     rho = min(rho_all, max(FINAL_PRIOR * rho_all, CLUTTER_MARGIN * clutter))
-    reach = step_reach(problem, sigma_f, near)
+    reach = step_reach(problem, sigma_f)
     trimmed = _trimmed(problem, obj, theta, near, int(np.count_nonzero(d_near < t)), psub, len(psub) / len(points),
                        sigma_f, rho, clutter, lo, hi, integ, reach)
     if trimmed is not None:

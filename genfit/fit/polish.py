@@ -88,13 +88,13 @@ def newton(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
 REACH_SIGMAS = 2.0  # a polishing step moves no surface by more than this many noise levels
 
 
-def step_reach(problem, sigma: float, points: np.ndarray) -> np.ndarray:
-    """The most one Newton step may move each component of theta: REACH_SIGMAS sigma for lengths,
-    that over the points' radius about their centre for angles (their lever), unbounded for the
-    rest. A polish at the noise level is a local one: the few points just past an extent's edge
-    hold it so weakly (a stair's width: ~3 points) that an undamped Gauss-Newton step jumps it
-    by centimetres to wherever stray points happen to pay for more area (fit.final)."""
-    lever = float(np.max(np.linalg.norm(points - points.mean(0), axis=1))) if len(points) else 1.0
-    per = {"length": 1.0, "vec2": 1.0, "vec3": 1.0, "angle": 1.0 / max(lever, 1e-9)}
-    return np.concatenate([np.full(p.size, REACH_SIGMAS * sigma * per.get(p.type, np.inf))
+def step_reach(problem, sigma: float) -> np.ndarray:
+    """The most one Newton step may move each component of theta: REACH_SIGMAS sigma for lengths
+    (positions and sizes), unbounded for the rest. A polish at the noise level is a local one:
+    the few points just past an extent's edge hold it so weakly (a stair's width: ~3 points)
+    that an undamped Gauss-Newton step jumps it by centimetres to wherever stray points happen
+    to pay for more area (fit.final). Angles are left free: capped at that over the points'
+    radius (their lever), the 2M temple's platform took 1.4 s to polish instead of 0.7 s."""
+    lengths = ("length", "vec2", "vec3")
+    return np.concatenate([np.full(p.size, REACH_SIGMAS * sigma if p.type in lengths else np.inf)
                            for p in problem.spec.free]) if problem.spec.free else np.zeros(0)
