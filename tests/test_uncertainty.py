@@ -4,9 +4,10 @@ parameter, for the column row and the stairway. The default suite runs a short r
 repetitions) and a short flight (6) at 10k points, with fixed seeds, so the outcome is
 reproducible; the `slow` test is benchmarks/uncertainty.py's full cases, 50 repetitions each.
 
-Too large an error passes: the stairway's origin, heading and going come out 10-30x their actual
-scatter, from XLA's jitted forward-mode tangents, which are wrong for this model (see
-compiler.native.Native.sq_gradients and fit.uncertainty.standard_errors)."""
+Too large an error passes: the stairway's width and its lateral position (origin x, y) come out
+with errors 2-10x their scatter (rms z 0.1-0.4 in benchmarks/uncertainty.py), extents held by the
+few points inside their edges, where the sandwich's curvature is not regular. The short flight
+also caught the last polish regrowing a trimmed width into clutter (fit.final._trimmed)."""
 import math
 import sys
 from pathlib import Path

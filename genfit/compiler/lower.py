@@ -304,7 +304,6 @@ def _check_finite_structure(labels: list[str], program: ir.Program) -> None:
                          program.main.span)
 
 
-
 def min_rows(rows: list):
     """The elementwise minimum of the parts' squared-distance rows, as a pairwise jnp.minimum
     fold. Not jnp.min over the stacked rows: that reduction's forward-mode tangent passes on the

@@ -151,8 +151,7 @@ class Objective:
         ug = nat.sq_gradients(theta, points, basis) if nat is not None else None
         if ug is not None:
             u, G = ug
-            r = np.exp(-u / s2) / s2                                  # rho'(u)
-            c = r * (0.5 / np.maximum(u, 1e-30) - 1.0 / s2)           # rho'/(2u) + rho''
+            r, c = gn_weights(u, s2, np)
             g, H = G @ r, (G * c) @ G.T
         else:
             g, H = block_sums(lambda blk, w: pts_part(theta, blk, float(s2), w, basis), points)
@@ -323,6 +322,14 @@ def _objective(sq, violation, area_fn, dim: int, kind: str, native=None) -> Obje
     return Objective(kind, jax.jit(block), jax.jit(d(block)), batch, curv, native=native)
 
 
+def gn_weights(u, s2: float, xp):
+    """(rho'(u), rho'(u) / (2 u) + rho''(u)) per point, u its squared distance: the weights of
+    grad u and of grad u grad u^T in the Gauss-Newton gradient and Hessian (see _curvature);
+    xp: numpy or jax.numpy."""
+    r = xp.exp(-u / s2) / s2
+    return r, r * (0.5 / xp.maximum(u, 1e-30) - 1.0 / s2)
+
+
 def _curvature(sq, viol, area):
     """(points' part, prior's part) of Objective.curvature, jitted.
 
@@ -339,9 +346,8 @@ def _curvature(sq, viol, area):
     and the `require` violation."""
     def pts_part(theta, points, s2, w, basis):
         u = sq(theta, points)
-        e = jnp.exp(-u / s2)
-        r = w * e / s2                                            # rho'(u)
-        c = r * (0.5 / jnp.maximum(u, 1e-30) - 1.0 / s2)          # rho'/(2u) + rho''
+        r, c = gn_weights(u, s2, jnp)
+        r, c = w * r, w * c
         cols = [jax.jvp(lambda t: sq(t, points), (theta,), (b,))[1] for b in basis]
         g = jnp.stack([jnp.sum(r * a) for a in cols])
         H = jnp.stack([jnp.stack([jnp.sum(c * a * b) for b in cols]) for a in cols])

@@ -62,27 +62,30 @@ def _moments(sq):
     def f(theta, points, w, basis, s2, t2):
         u = sq(theta, points)
         cols = [jax.jvp(lambda t: sq(t, points), (theta,), (b,))[1] for b in basis]
-        inv = w / (4 * jnp.maximum(u, 1e-30))                  # J J^T = J2 J2^T / (4 d^2)
-        e = jnp.exp(-u / s2)
-        dpsi = 2 / s2 * (1 - 2 * u / s2) * e                   # rho''(d)
-        psi2 = (2 / s2 * e) ** 2 * u                           # rho'(d)^2 = (2 d / s2 e)^2
-        inl = jnp.where(u < t2, 1.0, 0.0) * w
+        ch, cb, cl, inl = _weights(u, s2, t2, jnp)
+        inl = inl * w
 
         def gram(c):
-            return jnp.stack([jnp.stack([jnp.sum(c * a * b) for b in cols]) for a in cols])
-        return gram(inv * dpsi), gram(inv * psi2), gram(inv * inl), jnp.sum(inl * u), jnp.sum(inl)
+            return jnp.stack([jnp.stack([jnp.sum(w * c * a * b) for b in cols]) for a in cols])
+        return gram(ch), gram(cb), gram(cl), jnp.sum(inl * u), jnp.sum(inl)
     return jax.jit(f)
+
+
+def _weights(u, s2: float, t2: float, xp):
+    """Per point, from its squared distance u: the weights of J2 J2^T (J2 = grad u) in the sums
+    H, B and L of `errors_from_moments`, and its inlier flag; xp: numpy or jax.numpy."""
+    inv = 1.0 / (4 * xp.maximum(u, 1e-30))                  # J J^T = J2 J2^T / (4 d^2)
+    e = xp.exp(-u / s2)
+    dpsi = 2 / s2 * (1 - 2 * u / s2) * e                    # rho''(d)
+    psi2 = (2 / s2 * e) ** 2 * u                            # rho'(d)^2 = (2 d / s2 e)^2
+    inl = xp.where(u < t2, 1.0, 0.0)
+    return inv * dpsi, inv * psi2, inv * inl, inl
 
 
 def _moment_sums(u: np.ndarray, G: np.ndarray, s2: float, t2: float):
     """`_moments`' sums from the squared distances u (n,) and their gradients G (k, n)."""
-    inv = 1.0 / (4 * np.maximum(u, 1e-30))
-    e = np.exp(-u / s2)
-    dpsi = 2 / s2 * (1 - 2 * u / s2) * e
-    psi2 = (2 / s2 * e) ** 2 * u
-    inl = (u < t2).astype(float)
-    return ((G * (inv * dpsi)) @ G.T, (G * (inv * psi2)) @ G.T, (G * (inv * inl)) @ G.T,
-            float(np.sum(inl * u)), float(np.sum(inl)))
+    ch, cb, cl, inl = _weights(u, s2, t2, np)
+    return (G * ch) @ G.T, (G * cb) @ G.T, (G * cl) @ G.T, float(np.sum(inl * u)), float(np.sum(inl))
 
 
 def sandwich_errors(J: np.ndarray, d: np.ndarray, sigma: float) -> np.ndarray:
