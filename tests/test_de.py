@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from genfit.fit.de import _partners, evolve, evolve_scipy
+from genfit.fit.de import _partners, evolve, evolve_many, evolve_scipy
 
 
 def test_partners_are_distinct_and_cover_the_population():
@@ -47,3 +47,31 @@ def test_evolve_with_a_fixed_component():
     init = np.column_stack([rng.random(20), np.full(20, 1.5)])
     pop, en = evolve(lambda x: (x[:, 0] - 0.25) ** 2 + x[:, 1], lo, hi, init, 60, rng)
     assert np.all(pop[:, 1] == 1.5) and abs(pop[np.argmin(en), 0] - 0.25) < 1e-3
+
+
+def test_evolve_many_keeps_each_group_to_its_own_bounds_and_best():
+    """Strata side by side (fit.search): each group converges to the minimum within its own
+    bounds (the count's range 2-5 holds the optimum only at its edge, 5), none borrows another's
+    best; a collapsed group is no longer scored."""
+    def bowl(x):  # minimum 0 at (7, 0.3, -1.2)
+        return (x[:, 0] - 7) ** 2 + (x[:, 1] - 0.3) ** 2 + (x[:, 2] + 1.2) ** 2
+
+    integ = np.array([True, False, False])
+    parts = [(np.array([2.0, -5.0, -5.0]), np.array([5.0, 5.0, 5.0])),
+             (np.array([6.0, -5.0, -5.0]), np.array([18.0, 5.0, 5.0])),
+             (np.array([19.0, -5.0, -5.0]), np.array([40.0, 5.0, 5.0]))]
+    rng = np.random.default_rng(3)
+    groups = [(lo, hi, lo + rng.random((45, 3)) * (hi - lo)) for lo, hi in parts]
+    scored = []
+
+    def func(x):
+        scored.append(len(x))
+        return bowl(x)
+    out = evolve_many(func, groups, 300, rng, integ)
+    for (lo, hi), (pop, en) in zip(parts, out):
+        assert pop.shape == (45, 3) and np.all(pop >= lo) and np.all(pop <= hi)
+        best = pop[np.argmin(en)]
+        assert best[0] == np.clip(7, lo[0], hi[0])
+        assert abs(best[1] - 0.3) < 0.01 and abs(best[2] + 1.2) < 0.01, best
+        assert np.allclose(en, bowl(pop))
+    assert scored[0] == 135 and min(scored) < 135  # a group stops being scored once it has collapsed

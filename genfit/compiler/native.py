@@ -161,8 +161,9 @@ class Native:
             out = np.zeros((1, S))
             jobs = [(a, b, 0, n, out[0]) for a, b in _shares(S)]
         elif THREADS > 1 and n >= 8192 * THREADS:  # a few candidates on many points: shares of the points
-            out = np.zeros((THREADS, S))
-            jobs = [(0, S, a, b, out[t]) for t, (a, b) in enumerate(_shares(n))]
+            shares = _shares(n)
+            out = np.zeros((len(shares), S))
+            jobs = [(0, S, a, b, out[t]) for t, (a, b) in enumerate(shares)]
         else:
             out = np.zeros((1, S))
             jobs = [(0, S, 0, n, out[0])]
@@ -190,9 +191,10 @@ class Native:
             out = np.zeros((1, S))
             jobs = [(a, b, r0, r1, out[0]) for a, b in _shares(S)]
         else:  # shares of the ranges, of about as many points each
-            out = np.zeros((THREADS, S))
+            k = THREADS * PIECES
+            out = np.zeros((k, S))
             acc = np.cumsum(r1 - r0)
-            cuts = np.searchsorted(acc, np.linspace(0, acc[-1] if len(acc) else 0, THREADS + 1)[1:-1])
+            cuts = np.searchsorted(acc, np.linspace(0, acc[-1] if len(acc) else 0, k + 1)[1:-1])
             cuts = np.r_[0, cuts, len(r0)]
             jobs = [(0, S, r0[a:b], r1[a:b], out[t]) for t, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
         _run(kern, tab, soa, inv, jobs)
@@ -232,17 +234,37 @@ class Native:
         return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
 
 
-def _shares(n: int) -> list[tuple[int, int]]:
-    """range(n) cut into THREADS contiguous shares (a, b)."""
-    cuts = np.linspace(0, n, THREADS + 1).astype(int)
+PIECES = 4  # shares per thread of a call's candidates or points, taken as the threads come free
+
+
+def _shares(n: int, pieces: int | None = None) -> list[tuple[int, int]]:
+    """range(n) cut into `pieces` (default THREADS * PIECES, at most n) contiguous shares (a, b)."""
+    k = max(1, min(n, THREADS * PIECES if pieces is None else pieces))
+    cuts = np.linspace(0, n, k + 1).astype(int)
     return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
 
 
 def _run(kern, tab, pts, inv, jobs) -> None:
-    """kern over jobs (c0, c1, i0, i1, out): the first in this thread, the others in the pool."""
-    rest = [_pool().submit(kern, tab, c0, c1, *pts, i0, i1, inv, o) for c0, c1, i0, i1, o in jobs[1:]]
-    c0, c1, i0, i1, o = jobs[0]
-    kern(tab, c0, c1, *pts, i0, i1, inv, o)
+    """kern over jobs (c0, c1, i0, i1, out), taken in turn by this thread and the pool's as each
+    comes free: with one fixed share per thread, a generation waited for the slower one (the
+    other core busy with the warm-up's compiles or XLA's threads), 2.9 s of the 2M temple's
+    9 s of search kernels."""
+    if len(jobs) == 1:
+        c0, c1, i0, i1, o = jobs[0]
+        kern(tab, c0, c1, *pts, i0, i1, inv, o)
+        return
+    it, lock = iter(jobs), threading.Lock()
+
+    def drain():
+        while True:
+            with lock:
+                job = next(it, None)
+            if job is None:
+                return
+            c0, c1, i0, i1, o = job
+            kern(tab, c0, c1, *pts, i0, i1, inv, o)
+    rest = [_pool().submit(drain) for _ in range(THREADS - 1)]
+    drain()
     for f in rest:
         f.result()
 

@@ -28,41 +28,74 @@ def evolve(func, lo, hi, init, gens: int, rng: np.random.Generator, integrality=
 
     func: (S, dim) -> (S,) energies. integrality: bool (dim,), integer components (rounded).
     Returns (population, energies), the population in parameter space, integers rounded."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    integ = np.zeros(len(lo), bool) if integrality is None else np.asarray(integrality, bool)
-    # integers: each value of lo .. hi gets the same share of the unit interval
-    a = np.where(integ, np.ceil(lo) - 0.5 + 1e-9, lo)
-    b = np.where(integ, np.floor(hi) + 0.5 - 1e-9, hi)
-    span = b - a
-    fixed = span <= 0
+    return evolve_many(func, [(lo, hi, init)], gens, rng, integrality, mutation, recombination, collapsed)[0]
 
-    def scale(u):
-        x = a + u * span
-        x[:, integ] = np.round(x[:, integ])
-        return np.where(fixed, lo, x)
 
-    pop = np.clip((np.asarray(init, float) - a) / np.where(fixed, 1.0, span), 0.0, 1.0)
-    pop[:, fixed] = 0.0
+def evolve_many(func, groups, gens: int, rng: np.random.Generator, integrality=None,
+                mutation=(0.5, 1.0), recombination: float = 0.7,
+                collapsed: float = COLLAPSED) -> list[tuple[np.ndarray, np.ndarray]]:
+    """`evolve` for several populations side by side, groups = [(lo, hi, init), ...]: each
+    evolves as it would alone (its own best, partners and bounds; it stops once collapsed), and
+    one call of func scores the trials of all that still run. An annealed search's strata
+    (fit.search) so share each generation's fixed costs (the part table's call, the threads'
+    hand-over, this loop): on the 2M temple, 4 x 41 calls of ~2.5 ms, ~1 ms of each fixed.
+    Returns [(population, energies)] in the order of groups."""
+    integ = None if integrality is None else np.asarray(integrality, bool)
+    A, SPAN, FIX, LO, U, sizes = [], [], [], [], [], []
+    for lo, hi, init in groups:
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        ig = np.zeros(len(lo), bool) if integ is None else integ
+        # integers: each value of lo .. hi gets the same share of the unit interval
+        a = np.where(ig, np.ceil(lo) - 0.5 + 1e-9, lo)
+        b = np.where(ig, np.floor(hi) + 0.5 - 1e-9, hi)
+        span = b - a
+        fixed = span <= 0
+        init = np.asarray(init, float)
+        u = np.clip((init - a) / np.where(fixed, 1.0, span), 0.0, 1.0)
+        u[:, fixed] = 0.0
+        for lst, v in ((A, a), (SPAN, span), (FIX, fixed), (LO, lo)):
+            lst.append(np.broadcast_to(v, init.shape))
+        U.append(u)
+        sizes.append(len(init))
+    a, span, fixed, lo = (np.concatenate(v) for v in (A, SPAN, FIX, LO))
+    pop = np.concatenate(U)
+    ig = np.zeros(pop.shape[1], bool) if integ is None else integ
+    bounds = np.cumsum([0] + sizes)
     S, dim = pop.shape
+
+    def scale(u, rows=slice(None)):
+        x = a[rows] + u * span[rows]
+        x[:, ig] = np.round(x[:, ig])
+        return np.where(fixed[rows], lo[rows], x)
+
     energies = np.array(func(scale(pop)), float)  # a copy: func may return a read-only view
-    rows = np.arange(S)
+    live = [True] * len(groups)
     for _ in range(gens):
-        if float((pop.max(axis=0) - pop.min(axis=0)).max()) < collapsed:
+        for g in range(len(groups)):
+            p = pop[bounds[g]:bounds[g + 1]]
+            live[g] = live[g] and float((p.max(axis=0) - p.min(axis=0)).max()) >= collapsed
+        if not any(live):
             break
-        best = pop[int(np.argmin(energies))]
-        r1, r2 = _partners(S, rng)
+        best, r1, r2 = np.empty((S, dim)), np.empty(S, int), np.empty(S, int)
+        for g in range(len(groups)):
+            a0, a1 = bounds[g], bounds[g + 1]
+            best[a0:a1] = pop[a0 + int(np.argmin(energies[a0:a1]))]
+            p1, p2 = _partners(a1 - a0, rng)
+            r1[a0:a1], r2[a0:a1] = p1 + a0, p2 + a0
         f = rng.uniform(*mutation) if isinstance(mutation, tuple) else float(mutation)
         mutant = best + f * (pop[r1] - pop[r2])
         cross = rng.random((S, dim)) < recombination
-        cross[rows, rng.integers(dim, size=S)] = True   # at least one component from the mutant
+        cross[np.arange(S), rng.integers(dim, size=S)] = True   # at least one component from the mutant
         trial = np.where(cross, mutant, pop)
         out = (trial < 0) | (trial > 1)
         if out.any():
             trial[out] = rng.random(int(np.count_nonzero(out)))
-        e = np.asarray(func(scale(trial)), float)
-        keep = e <= energies
-        pop[keep], energies[keep] = trial[keep], e[keep]
-    return scale(pop), energies
+        rows = np.concatenate([np.arange(bounds[g], bounds[g + 1]) for g in range(len(groups)) if live[g]])
+        e = np.asarray(func(scale(trial[rows], rows)), float)
+        keep = e <= energies[rows]
+        pop[rows[keep]], energies[rows[keep]] = trial[rows[keep]], e[keep]
+    x = scale(pop)
+    return [(x[bounds[g]:bounds[g + 1]], energies[bounds[g]:bounds[g + 1]]) for g in range(len(groups))]
 
 
 def _partners(S: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
