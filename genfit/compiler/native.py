@@ -113,10 +113,26 @@ class Native:
         that need a kernel wait for it. Not a daemon: interpreter exit waits for a compile."""
         def load():
             for double, dist in ((False, False), (True, False), (True, True)):
-                self.kernel(double, dist)
+                kern = self.kernel(double, dist)
+                if kern is not None:  # numba loads the machine code at a signature's first call
+                    self._first_calls(double, dist)
         t = threading.Thread(target=load, name="genfit-native-load")
         t.start()
         return t
+
+    def _first_calls(self, double: bool, dist: bool) -> None:
+        """Call the kernel (and `ranged`) once on no candidates and no points with the argument
+        types the fit passes: numba loads a cached signature's machine code on its first call,
+        ~0.65 s each of a fresh process's first search when that came there."""
+        ft = np.float64 if double else np.float32
+        width = self.slots[-1].offset + self.slots[-1].width
+        tab, pts, out = np.zeros((1, width), ft), np.zeros(1, ft), np.zeros(1)
+        if dist:
+            self.kernel(True, True)(tab, 0, 1, pts, pts, pts, 0, 0, 1.0, out)
+            return
+        self.kernel(double)(tab, 0, 0, pts, pts, pts, 0, 0, ft(1.0), out)
+        none = np.zeros(0, np.int64)
+        self._ranged(double)(tab, 0, 0, pts, pts, pts, none, none, ft(1.0), out)
 
     def sqdistances(self, theta, points, table=None) -> np.ndarray | None:
         """(n,) squared distances of the points to the model at theta (float64), or None where

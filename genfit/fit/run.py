@@ -21,7 +21,7 @@ from genfit.fit.final import final_polish
 from genfit.fit.polish import polish
 from genfit.fit.pool import INLIER_SIGMAS, Pool, dist_fn as _dist
 from genfit.fit.search import anneal_search, distinct
-from genfit.fit.warm import warm_up
+from genfit.fit.warm import warm_search, warm_up
 from genfit.problem import FitProblem, ScanInfo
 from genfit.result import FitResult
 
@@ -279,12 +279,15 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     nat = native_of(problem) if cfg.objective == "robust" else None
     if nat is not None:
         nat.preload()
+    lo, hi = problem.spec.bounds()
+    early = warm_search(problem, nat, lo, hi, problem.spec.integrality(), cfg.popsize)
     eps, eps_src = noise_level(points, cfg, rng)
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
     # the grid pays for itself over an extraction's many passes; one instance makes ~4 (2M points:
     # building it 0.4 s, a plane's fit 1.5 s with it and 1.17 s without, a row's 3.5 s either way)
     pool = Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS
                 and cfg.instances != 1)
+    early.stop()  # what it has not reached yet, the search traces itself
     instances, runs, stop, planes_out, duplicates, restarts = [], [], None, [], [], []
     auto, gave_up = cfg.instances == "auto", []
 

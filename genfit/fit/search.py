@@ -108,6 +108,9 @@ def strata_of(lo, hi, integrality, k: int) -> list[tuple[np.ndarray, np.ndarray]
     return out
 
 
+INIT_DRAWS = 20  # candidates drawn per member wanted, per round of _feasible_init's rejection sampling
+
+
 def _feasible_init(n_pop, lo, span, integrality, rng, feasible, tries: int = 50) -> np.ndarray:
     """Uniform random members of the domain; where the model has `require` constraints, drawn
     among the candidates that satisfy them (rejection sampling), so the search starts feasible."""
@@ -119,7 +122,7 @@ def _feasible_init(n_pop, lo, span, integrality, rng, feasible, tries: int = 50)
         return draw(n_pop)
     keep = np.zeros((0, len(lo)))
     for _ in range(tries):
-        x = draw(20 * n_pop)
+        x = draw(INIT_DRAWS * n_pop)
         keep = np.vstack([keep, x[np.asarray(feasible(x))]])
         if len(keep) >= n_pop:
             return keep[:n_pop]

@@ -94,3 +94,31 @@ def warm_up(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, sigm
     """Run each of the polish's programs once in a thread (see module doc)."""
     return WarmUp(_calls(problem, obj, np.array(lo, float), np.array(hi, float), np.asarray(integ, bool),
                          n_sub, float(sigma) ** 2, float(rho)))
+
+
+def warm_search(problem: FitProblem, nat, lo, hi, integ, popsize: int) -> WarmUp:
+    """The global search's own first calls, traced in a thread while the cloud's noise level is
+    measured and its grid built (numpy, which mostly releases the GIL): the native part table's
+    program (compiler.native, one batch size), the `require` check at the shapes the search
+    asks for (its initial draws and single candidates), the part origins and their batched
+    steps (fit.moves). In a fresh process each cost its trace on the first search's path:
+    ~0.65 s for the table, ~0.6 s for a column row's check."""
+    from genfit.fit.objective import batch_violation
+    from genfit.fit.search import INIT_DRAWS
+    lo, hi, integ = np.array(lo, float), np.array(hi, float), np.asarray(integ, bool)
+    theta = (lo + hi) / 2
+    theta[integ] = np.round(theta[integ])
+    n_pop = max(popsize * len(lo), 20)
+
+    def calls():
+        if nat is not None:
+            yield lambda: nat.table(theta[None], 1.0, 0.0, 1)
+        if problem.violation is not None and problem.meta.get("n_requires"):
+            viol = batch_violation(problem.violation)
+            for m in (INIT_DRAWS * n_pop, 1):
+                yield lambda m=m: viol(np.repeat(theta[None], m, axis=0))
+        moves = IntegerMoves(problem, lo, hi, integ)
+        if moves.ok:
+            yield lambda: moves.frames(theta)
+            yield lambda: frames_jacobian(problem.part_frames, theta, moves.cont)
+    return WarmUp(calls())
