@@ -30,8 +30,6 @@ POLISH_THREADS = 2   # the distinct DE candidates are polished side by side
 HARMONIC_ITERS = 30  # L-BFGS iterations for a halved or doubled count before it is compared
 HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
-COARSE_SHARE, COARSE_MIN = 4, 2500  # the search's first sigma stage scores this share of its subsample, at
-                                    # least this many (fit.search.anneal_search's `coarse`)
 RESTART_SUBSAMPLE = 2  # a search again sees this many times the subsample (a short row in the Theseus-like temple:
                        # 2.7% of the points left, ~270 of 10,000 at the first search's)
 GIVE_UP_RULE = ("--instances auto: a search none of whose best distinct members explains more points of its "
@@ -124,18 +122,17 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         obj.warmed = True  # a long search: the polish's programs compile meanwhile (fit.warm)
         warm = warm_up(problem, obj, lo, hi, integ, len(sub), sigma_f, rho_sub)
 
-    def improve(theta, s, pts, rho):  # the strata's and stages' champions: discrete moves (see anneal_search)
+    def improve(theta, s):  # the strata's and stages' champions: discrete moves (see anneal_search)
         if not moves.ok:
             return None
-        x = _improve_integers(obj, moves, theta, pts, s * s, feasible, rho)
-        return x, float(obj.value(x, pts, s * s, rho))
+        x = _improve_integers(obj, moves, theta, sub, s * s, feasible, rho_sub)
+        return x, float(obj.value(x, sub, s * s, rho_sub))
 
     pop, en = anneal_search(obj, sub, slo, shi, integ, de_sched, rng, popsize=cfg.popsize,
                             gens_per_stage=max(cfg.gens_per_stage, -(-cfg.min_generations // len(de_sched))),
                             on_stage=stage, feasible=feasible, rho=rho_sub,
                             strata_gens=cfg.gens_per_stage,
-                            single=cfg.objective == "robust" and single_ok(sub, de_sched[-1]), improve=improve,
-                            coarse=max(COARSE_MIN, len(sub) // COARSE_SHARE) if len(de_sched) > 1 else 0)
+                            single=cfg.objective == "robust" and single_ok(sub, de_sched[-1]), improve=improve)
     s2_de = de_sched[-1] ** 2
     t1 = time.perf_counter()
     rho_all = len(points) / vol

@@ -13,8 +13,7 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
                   popsize: int = 15, gens_per_stage: int = 40,
                   on_stage=None, feasible=None, strata: int = 4, rho: float = 0.0,
                   strata_gens: int | None = None, init: np.ndarray | None = None,
-                  single: bool = False, improve=None, engine=evolve,
-                  coarse: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                  single: bool = False, improve=None, engine=evolve) -> tuple[np.ndarray, np.ndarray]:
     """Run DE at each sigma in turn, the next stage starting from the last population.
 
     The first (coarsest) stage runs once per stratum of the widest integer parameter (see
@@ -22,60 +21,50 @@ def anneal_search(obj: Objective, points: np.ndarray, lo: np.ndarray, hi: np.nda
     population plus the best member of every other one. Paper 1 splits the domain the same way.
     init: a population to start from instead (no strata), e.g. a coarser stage's.
     single: score the generations in float32 (Objective.values).
-    improve: (theta, sigma, points, rho) -> (theta, energy) or None, e.g. discrete neighbour moves (fit.moves),
+    improve: (theta, sigma) -> (theta, energy) or None, e.g. discrete neighbour moves (fit.moves),
     applied to the best member of every stratum and of every later stage, which it replaces when
     better. A stratum's best is often a row shifted by one column (an end column off the real
     row, the other end one short), which scores worse than the comb of thin columns another
     stratum settled on; one move makes it the real row, and the winner.
     engine: fit.de.evolve, or fit.de.evolve_scipy.
-    coarse: where > 0 and fewer than the points, the first stage scores a random `coarse` of them
-    (the area prior's rho scaled alike): at the first sigma (1% of the scan's diagonal) a
-    candidate's term is smooth over decimetres, and that stage's strata had taken two thirds of
-    the search's kernel time (the 2M temple: 820 of 1,500 generations, 4.6 of 6.9 s).
     Returns the final population (S, dim), sorted best first, and its energies (S,).
     """
     dim = len(lo)
     n_pop = max(popsize * dim, 20)
     pop, energies = None, None
 
-    def improved(sigma, r, pts, rho_k):
+    def improved(sigma, r):
         pop, en = r
         i = int(np.argmin(en))
-        better = improve(pop[i], sigma, pts, rho_k) if improve else None
+        better = improve(pop[i], sigma) if improve else None
         if better is not None and better[1] < en[i]:
             pop, en = pop.copy(), en.copy()
             pop[i], en[i] = better
         return pop, en
 
-    first = points
-    if 0 < coarse < len(points):
-        first = points[rng.choice(len(points), coarse, replace=False)]
+    def scorer(sigma):
+        s2 = float(sigma) ** 2
+        return lambda x: obj.values(x, points, s2, rho, single=single)  # x: (S, dim), a whole generation
 
-    def scorer(sigma, pts):
-        s2, rho_k = float(sigma) ** 2, rho * len(pts) / max(len(points), 1)
-        return (lambda x: obj.values(x, pts, s2, rho_k, single=single)), rho_k  # x: (S, dim), a generation
-
-    def run(sigma, pop, blo, bhi, gens, pts=points):
-        func, rho_k = scorer(sigma, pts)
-        res = engine(func, blo, bhi, np.clip(pop, blo, bhi), gens, rng, integrality,
+    def run(sigma, pop, blo, bhi, gens):
+        res = engine(scorer(sigma), blo, bhi, np.clip(pop, blo, bhi), gens, rng, integrality,
                      mutation=(0.5, 1.0), recombination=0.7)
-        return improved(sigma, res, pts, rho_k)
+        return improved(sigma, res)
 
     for k, sigma in enumerate(sigmas):
         if k == 0 and init is not None:
-            pop, energies = run(sigma, np.asarray(init, float), lo, hi, gens_per_stage, first)
+            pop, energies = run(sigma, np.asarray(init, float), lo, hi, gens_per_stage)
         elif k == 0:
             runs, parts = [], strata_of(lo, hi, integrality, strata)
             gens = strata_gens or gens_per_stage  # each stratum converges as far as a plain stage would
             inits = [_feasible_init(n_pop, blo, np.where(bhi > blo, bhi - blo, 1.0), integrality, rng, feasible)
                      for blo, bhi in parts]
             if engine is evolve:  # the strata side by side, one call per generation (fit.de.evolve_many)
-                func, rho_k = scorer(sigma, first)
-                res = evolve_many(func, [(blo, bhi, x) for (blo, bhi), x in zip(parts, inits)], gens, rng,
+                res = evolve_many(scorer(sigma), [(blo, bhi, x) for (blo, bhi), x in zip(parts, inits)], gens, rng,
                                   integrality, mutation=(0.5, 1.0), recombination=0.7)
-                runs = [improved(sigma, r, first, rho_k) for r in res]
+                runs = [improved(sigma, r) for r in res]
             else:
-                runs = [run(sigma, x, blo, bhi, gens, first) for (blo, bhi), x in zip(parts, inits)]
+                runs = [run(sigma, x, blo, bhi, gens) for (blo, bhi), x in zip(parts, inits)]
             runs.sort(key=lambda r: float(np.min(r[1])))
             pop, energies = runs[0]
             if len(runs) > 1:  # keep the other strata's champions in play
