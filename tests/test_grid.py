@@ -78,11 +78,9 @@ def test_fused_culled_objective_equals_full_scan(model, truth):
         assert abs(obj.value(theta, pts[alive], sigma ** 2, rho) - full) <= 1e-9 * full
         v = culled_value(pb, theta, grid, sigma ** 2, rho)
         assert v is not None and abs(v - full) <= 1e-9 * full
-        # float32 (the search's kernel, its exp to 1e-6 absolute): against its own full scan, the
-        # two summed in other shares (~26k terms of ~1 in float32: ~1e-6 apart); one point culled
-        # wrongly would change the sum by up to 1, 2e-5 of it
+        # float32 (the search's kernel, its exp to 1e-6 absolute): against its own full scan
         full32 = float(obj.values(theta[None], pts[alive], sigma ** 2, rho, single=True)[0])
-        assert abs(culled_value(pb, theta, grid, sigma ** 2, rho, double=False) - full32) <= 5e-6 * full32
+        assert abs(culled_value(pb, theta, grid, sigma ** 2, rho, double=False) - full32) <= 1e-6 * full32
         assert abs(full32 - full) <= 1e-5 * full
     # several candidates in one call (shares of the candidates, not of the ranges): each as alone
     nat, sigma = native_of(pb), 0.05

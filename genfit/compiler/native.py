@@ -176,10 +176,9 @@ class Native:
         if THREADS > 1 and S >= 2 * THREADS:  # contiguous shares of the candidates, the first scored here
             out = np.zeros((1, S))
             jobs = [(a, b, 0, n, out[0]) for a, b in _shares(S)]
-        elif THREADS > 1 and n >= 8192 * THREADS:  # a few candidates on many points: shares of the points
-            shares = _shares(n)
-            out = np.zeros((len(shares), S))
-            jobs = [(0, S, a, b, out[t]) for t, (a, b) in enumerate(shares)]
+        elif THREADS > 1 and n >= 8192 * THREADS:  # a few candidates on many points: one share of the points
+            out = np.zeros((THREADS, S))                # per thread (each summed apart: see _shares)
+            jobs = [(0, S, a, b, out[t]) for t, (a, b) in enumerate(_shares(n, THREADS))]
         else:
             out = np.zeros((1, S))
             jobs = [(0, S, 0, n, out[0])]
@@ -207,10 +206,9 @@ class Native:
             out = np.zeros((1, S))
             jobs = [(a, b, r0, r1, out[0]) for a, b in _shares(S)]
         else:  # shares of the ranges, of about as many points each
-            k = THREADS * PIECES
-            out = np.zeros((k, S))
+            out = np.zeros((THREADS, S))
             acc = np.cumsum(r1 - r0)
-            cuts = np.searchsorted(acc, np.linspace(0, acc[-1] if len(acc) else 0, k + 1)[1:-1])
+            cuts = np.searchsorted(acc, np.linspace(0, acc[-1] if len(acc) else 0, THREADS + 1)[1:-1])
             cuts = np.r_[0, cuts, len(r0)]
             jobs = [(0, S, r0[a:b], r1[a:b], out[t]) for t, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
         _run(kern, tab, soa, inv, jobs)
@@ -250,11 +248,13 @@ class Native:
         return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
 
 
-PIECES = 4  # shares per thread of a call's candidates or points, taken as the threads come free
+PIECES = 4  # shares per thread of a call's candidates (or of a distance pass's points), taken as threads come free
 
 
 def _shares(n: int, pieces: int | None = None) -> list[tuple[int, int]]:
-    """range(n) cut into `pieces` (default THREADS * PIECES, at most n) contiguous shares (a, b)."""
+    """range(n) cut into `pieces` (default THREADS * PIECES, at most n) contiguous shares (a, b).
+    A robust sum split over shares of the points is summed share by share, so those stay one
+    per thread: in float32 another grouping moves the sum by ~1e-6 of itself."""
     k = max(1, min(n, THREADS * PIECES if pieces is None else pieces))
     cuts = np.linspace(0, n, k + 1).astype(int)
     return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]

@@ -38,7 +38,7 @@ def evolve_many(func, groups, gens: int, rng: np.random.Generator, integrality=N
     evolves as it would alone (its own best, partners and bounds; it stops once collapsed), and
     one call of func scores the trials of all that still run. An annealed search's strata
     (fit.search) so share each generation's fixed costs (the part table's call, the threads'
-    hand-over, this loop): on the 2M temple, 4 x 41 calls of ~2.5 ms, ~1 ms of each fixed.
+    hand-over, this loop; ~1 ms a call on the 2M temple): one call per generation, not four.
     Returns [(population, energies)] in the order of groups."""
     integ = None if integrality is None else np.asarray(integrality, bool)
     A, SPAN, FIX, LO, U, sizes = [], [], [], [], [], []

@@ -21,16 +21,19 @@ from genfit.fit.objective import BLOCKS, Objective, block_size, distances, nativ
 from genfit.problem import FitProblem
 
 
+def _mid(lo, hi, integ) -> np.ndarray:
+    """The middle of the bounds, integers rounded: the dummy candidate the warm-up calls take."""
+    theta = (lo + hi) / 2
+    theta[integ] = np.round(theta[integ])
+    return theta
+
+
 def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: float, rho: float):
     from genfit.fit.uncertainty import INLIER, _moments
     from genfit.jaxcfg import jnp
-    theta = (lo + hi) / 2
-    theta[integ] = np.round(theta[integ])
+    theta = _mid(lo, hi, integ)
     free = ~integ & (hi > lo)
     big = np.zeros((BLOCKS[-1], 3))
-    moves = IntegerMoves(problem, lo, hi, integ)
-    if moves.ok:  # the search's integer moves
-        yield lambda: frames_jacobian(problem.part_frames, theta, moves.cont)
     for size in sorted({block_size(n_sub), BLOCKS[-1]}):  # the harmonic polishes' subsample, the near sets
         pts = big[:size]
         yield lambda pts=pts: obj.value(theta, pts, s2, rho)
@@ -106,8 +109,7 @@ def warm_search(problem: FitProblem, nat, lo, hi, integ, popsize: int) -> WarmUp
     from genfit.fit.objective import batch_violation
     from genfit.fit.search import INIT_DRAWS
     lo, hi, integ = np.array(lo, float), np.array(hi, float), np.asarray(integ, bool)
-    theta = (lo + hi) / 2
-    theta[integ] = np.round(theta[integ])
+    theta = _mid(lo, hi, integ)
     n_pop = max(popsize * len(lo), 20)
 
     def calls():
