@@ -146,3 +146,31 @@ def test_kernels_are_cached_by_structure(tmp_path, monkeypatch):
     monkeypatch.setattr(native, "_LOADED", {})
     assert native._load(nat.source) is not None
     assert sorted(p.name for p in (tmp_path / "native").glob("k_*.py")) == files
+
+
+@pytest.mark.parametrize("model", ["stdlib:column_row", "stdlib:stairway", "stdlib:temple", "stdlib:box", "stdlib:plane"])
+def test_culled_sums_equal_the_whole_scan(model, monkeypatch):
+    """The search's float32 sums visit only the cells near a candidate's parts (compiler.cells):
+    they equal the kernel's sum over every point, for random candidates (fat, overlapping and
+    inactive parts), candidates near the truth, and one with a non-finite parameter."""
+    truth, sets = SCENES[model]
+    pts = _points(model, truth, n=8000)
+    pb = compile_problem(load_model(model), ScanInfo.of(pts), sets=sets, origin=ScanInfo.of(pts).center)
+    nat = native_of(pb)
+    rel = pts - np.asarray(pb.origin)
+    lo, hi = pb.spec.bounds()
+    rng = np.random.default_rng(1)
+    th = lo + rng.random((41, len(lo))) * (hi - lo)
+    if truth is not None:
+        th[:8] = np.clip(_theta_of(pb, {**truth, **sets}) + rng.normal(0, 0.02, (8, len(lo))), lo, hi)
+    th[-1, -1] = np.nan
+    cells = native.Cells.of(rel, np.float32)
+    assert cells.nx * cells.ny >= 100  # a grid of many cells: the culling is exercised
+    for sigma in (0.3, 0.02):
+        got = nat.values(th, rel, sigma ** 2)
+        monkeypatch.setattr(native, "MIN_POINTS", 10 ** 9)
+        want = nat.values(th, rel, sigma ** 2)
+        monkeypatch.undo()
+        assert np.isnan(got[-1]) == np.isnan(want[-1])
+        np.testing.assert_allclose(got[:-1], want[:-1], rtol=1e-5, atol=1e-3)
+        assert np.ptp(want[:-1]) > 1.0

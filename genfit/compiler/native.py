@@ -24,31 +24,23 @@ import os
 import sys
 import tempfile
 import threading
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from genfit.compiler.cells import MIN_POINTS, Cells
 from genfit.compiler.evaluate import PartArray
 from genfit.compiler.kernelgen import KINDS, Slot, source
 from genfit.compiler.kinds import LAYOUT
+from genfit.compiler.shares import THREADS, run_shares, split
 from genfit.jaxcfg import jax, jnp
 
 _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, from its packed parameters
     "disc": lambda p: p[0], "cylinder": lambda p: p[0], "cone": lambda p: jnp.maximum(p[0], p[1]),
     "sphere": lambda p: p[0], "torus": lambda p: p[0] + p[1],
 }
-THREADS = max(1, min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 8))
+CUT_SIGMAS = 4.001  # the float32 sums' culling distance: beyond 4 sigma a point's term is exactly 1
 BATCH = 128  # rows of the part table per call of its jitted program (one shape: one trace per problem)
-_POOL: list = []  # the threads that score the other shares of a generation (the caller scores the first)
-
-
-def _pool() -> ThreadPoolExecutor:
-    if not _POOL:
-        _POOL.append(ThreadPoolExecutor(THREADS - 1, thread_name_prefix="genfit-native"))
-    return _POOL[0]
-
-
 def enabled() -> bool:
     return os.environ.get("GENFIT_NATIVE", "1") not in ("0", "false", "no")
 
@@ -66,6 +58,7 @@ class Native:
         self.failed: str | None = None  # why a kernel could not be built (the fit stays on XLA)
         self._lock = threading.Lock()
         self._pts: dict[bool, tuple] = {}
+        self._cell_sets: tuple = (None, None)
 
     @property
     def source(self) -> str:
@@ -88,6 +81,10 @@ class Native:
     def _ranged(self, double: bool):
         """The robust sums over ranges of points (kernelgen's `ranged`), or None."""
         return None if self.kernel(double) is None else self._kernels[(double, False)].ranged
+
+    def _culled(self, double: bool):
+        """The robust sums over the cells the parts' boxes cover (kernelgen's `culled`), or None."""
+        return None if self.kernel(double) is None else self._kernels[(double, False)].culled
 
     def table(self, thetas, s2, rho, n) -> tuple[np.ndarray, np.ndarray]:
         """(part table (S, L), terms of theta alone (S,)) for the rows of thetas, evaluated in
@@ -133,6 +130,8 @@ class Native:
         self.kernel(double)(tab, 0, 0, pts, pts, pts, 0, 0, ft(1.0), out)
         none = np.zeros(0, np.int64)
         self._ranged(double)(tab, 0, 0, pts, pts, pts, none, none, ft(1.0), out)
+        if not double:
+            Cells.of(np.zeros((1, 3)), ft).bind(self._culled(double), 1.0)(tab, 0, 0, pts, pts, pts, 0, 0, ft(1.0), out)
 
     def sqdistances(self, theta, points, table=None) -> np.ndarray | None:
         """(n,) squared distances of the points to the model at theta (float64), or None where
@@ -146,8 +145,8 @@ class Native:
             return out
         tab, _ = self.table(np.asarray(theta, float)[None], 1.0, 0.0, n) if table is None else table
         tab = np.ascontiguousarray(np.asarray(tab, np.float64))
-        shares = _shares(n) if THREADS > 1 and n >= 8192 * THREADS else [(0, n)]
-        _run(kern, tab, self._soa(points, True), 1.0, [(0, 1, a, b, out[a:b]) for a, b in shares])
+        shares = split(n) if THREADS > 1 and n >= 8192 * THREADS else [(0, n)]
+        run_shares(kern, tab, self._soa(points, True), 1.0, [(0, 1, a, b, out[a:b]) for a, b in shares])
         return out
 
     def _soa(self, points, double: bool):
@@ -159,6 +158,14 @@ class Native:
             soa = tuple(np.ascontiguousarray(p[:, k]) for k in range(3))
             self._pts[double] = (points, soa)
         return soa
+
+    def _cells(self, points) -> Cells:
+        """The points sorted into cells (float32), once per point set."""
+        ref, cells = self._cell_sets
+        if ref is not points:
+            cells = Cells.of(points, np.float32)
+            self._cell_sets = (points, cells)
+        return cells
 
     def values(self, thetas, points, s2, rho=0.0, double: bool = False) -> np.ndarray | None:
         """The objective of each row of thetas, or None where the kernel is not available.
@@ -173,16 +180,25 @@ class Native:
         tab, extra = self.table(thetas, s2, rho, len(points))
         tab = np.ascontiguousarray(np.asarray(tab, ft))
         inv, S, n = ft(1.0 / float(s2)), len(thetas), len(points)
+        if not double and n >= MIN_POINTS and (S >= 2 * THREADS or n < 8192 * THREADS):
+            # the search's generations: each candidate visits the cells near its parts (compiler.cells);
+            # beyond 4 sigma float32's _exp is 0, so a point left out counts exactly 1
+            cells = self._cells(points)
+            kern = cells.bind(self._culled(False), CUT_SIGMAS * float(np.sqrt(s2)))
+            out = np.zeros(S)
+            run_shares(kern, tab, cells.soa, inv, [(a, b, 0, n, out) for a, b in split(S)] if THREADS > 1 else
+                 [(0, S, 0, n, out)])
+            return out + np.asarray(extra, float)
         if THREADS > 1 and S >= 2 * THREADS:  # contiguous shares of the candidates, the first scored here
             out = np.zeros((1, S))
-            jobs = [(a, b, 0, n, out[0]) for a, b in _shares(S)]
+            jobs = [(a, b, 0, n, out[0]) for a, b in split(S)]
         elif THREADS > 1 and n >= 8192 * THREADS:  # a few candidates on many points: one share of the points
-            out = np.zeros((THREADS, S))                # per thread (each summed apart: see _shares)
-            jobs = [(0, S, a, b, out[t]) for t, (a, b) in enumerate(_shares(n, THREADS))]
+            out = np.zeros((THREADS, S))                # per thread (each summed apart: see split)
+            jobs = [(0, S, a, b, out[t]) for t, (a, b) in enumerate(split(n, THREADS))]
         else:
             out = np.zeros((1, S))
             jobs = [(0, S, 0, n, out[0])]
-        _run(kern, tab, self._soa(points, double), inv, jobs)
+        run_shares(kern, tab, self._soa(points, double), inv, jobs)
         return out.sum(axis=0) + np.asarray(extra, float)
 
     def ranged_values(self, thetas, soa, r0, r1, s2, rho, n: int, double: bool = True,
@@ -204,14 +220,14 @@ class Native:
         r0, r1 = np.asarray(r0, np.int64), np.asarray(r1, np.int64)
         if THREADS > 1 and S >= 2 * THREADS:  # shares of the candidates
             out = np.zeros((1, S))
-            jobs = [(a, b, r0, r1, out[0]) for a, b in _shares(S)]
+            jobs = [(a, b, r0, r1, out[0]) for a, b in split(S)]
         else:  # shares of the ranges, of about as many points each
             out = np.zeros((THREADS, S))
             acc = np.cumsum(r1 - r0)
             cuts = np.searchsorted(acc, np.linspace(0, acc[-1] if len(acc) else 0, THREADS + 1)[1:-1])
             cuts = np.r_[0, cuts, len(r0)]
             jobs = [(0, S, r0[a:b], r1[a:b], out[t]) for t, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
-        _run(kern, tab, soa, inv, jobs)
+        run_shares(kern, tab, soa, inv, jobs)
         return out.sum(axis=0) + np.asarray(extra, float)
 
     def sq_gradients(self, theta, points, basis, h: float = 1e-6):
@@ -246,43 +262,6 @@ class Native:
             return None
         k = len(theta)
         return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
-
-
-PIECES = 4  # shares per thread of a call's candidates (or of a distance pass's points), taken as threads come free
-
-
-def _shares(n: int, pieces: int | None = None) -> list[tuple[int, int]]:
-    """range(n) cut into `pieces` (default THREADS * PIECES, at most n) contiguous shares (a, b).
-    A robust sum split over shares of the points is summed share by share, so those stay one
-    per thread: in float32 another grouping moves the sum by ~1e-6 of itself."""
-    k = max(1, min(n, THREADS * PIECES if pieces is None else pieces))
-    cuts = np.linspace(0, n, k + 1).astype(int)
-    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
-
-
-def _run(kern, tab, pts, inv, jobs) -> None:
-    """kern over jobs (c0, c1, i0, i1, out), taken in turn by this thread and the pool's as each
-    comes free: with one fixed share per thread, a generation waited for the slower one (the
-    other core busy with the warm-up's compiles or XLA's threads), 2.9 s of the 2M temple's
-    9 s of search kernels."""
-    if len(jobs) == 1:
-        c0, c1, i0, i1, o = jobs[0]
-        kern(tab, c0, c1, *pts, i0, i1, inv, o)
-        return
-    it, lock = iter(jobs), threading.Lock()
-
-    def drain():
-        while True:
-            with lock:
-                job = next(it, None)
-            if job is None:
-                return
-            c0, c1, i0, i1, o = job
-            kern(tab, c0, c1, *pts, i0, i1, inv, o)
-    rest = [_pool().submit(drain) for _ in range(THREADS - 1)]
-    drain()
-    for f in rest:
-        f.result()
 
 
 def build(fast_parts, terms, origin, dim: int) -> Native | None:
