@@ -13,9 +13,9 @@ import functools
 import re
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, lsq_linear
 
-from genfit.jaxcfg import jax, jnp
+from genfit.jaxcfg import jax
 
 _INDEX = re.compile(r"^(.*)\[(\d+)\]$")
 
@@ -37,25 +37,70 @@ def _pairs(labels: list[str], new_index, family: str | None = None) -> tuple[np.
     return np.asarray(a, int), np.asarray(b, int)
 
 
+ROWS = 64  # candidates per call of the batched part origins (one shape: one trace per problem)
+
+
 @functools.lru_cache(maxsize=32)
 def _batched(frames):
-    """thetas (S, dim) -> (S, n_parts, 3) part origins: `frames` vmapped, jitted once per problem.
-    Its trace reuses the model's (frames calls the traced evaluation); a jitted jacfwd cost a
-    trace of its own in every fresh process (0.7 s for a column row, more for a stairway)."""
-    return jax.jit(jax.vmap(lambda theta: frames(theta)[0]))
+    """thetas (ROWS, dim) -> ((ROWS, n_parts, 3) part origins, (ROWS, n_parts) activity):
+    `frames` vmapped, jitted once per problem. Its trace reuses the model's (frames calls the
+    traced evaluation); a jitted jacfwd cost a trace of its own in every fresh process (0.7 s
+    for a column row, more for a stairway)."""
+    return jax.jit(jax.vmap(frames))
 
 
-def frames_jacobian(frames, theta: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """(n_parts, 3, len(cols)) derivatives of the part origins in the parameters `cols`, by
-    central differences of `frames`, all steps in one batched call (one call per step cost
-    ~0.15 ms each, 1.2 s of the 2M-point temple's extraction): exact for a row's origins (linear
-    in its parameters), to ~1e-12 for a rotated one."""
+def frames_many(frames, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(S, n_parts, 3) part origins and (S, n_parts) activity of the rows of thetas, in calls of
+    ROWS rows (the last padded with its first row): a move's candidates, their steps and their
+    checks take one call each where one call per candidate had cost ~0.1 ms apiece."""
+    thetas = np.atleast_2d(np.asarray(thetas, float))
+    S = len(thetas)
+    m = ROWS * max(1, -(-S // ROWS))
+    if m > S:
+        thetas = np.concatenate([thetas, np.repeat(thetas[:1], m - S, axis=0)])
+    f = _batched(frames)
+    out = [f(thetas[i:i + ROWS]) for i in range(0, m, ROWS)]
+    t = np.concatenate([np.asarray(o[0], float) for o in out])[:S]
+    act = np.concatenate([np.asarray(o[1], bool) for o in out])[:S]
+    return t, act
+
+
+def _bounded_step(J: np.ndarray, r0: np.ndarray, dlo: np.ndarray, dhi: np.ndarray) -> np.ndarray:
+    """The step d within [dlo, dhi] that minimises |r0 + J d|, and of those the shortest: a
+    parameter the origins do not depend on (a radius) stays where it was. (A tiny ridge, 1e-6
+    of J's norm, picks it; bvls alone put such a parameter at a bound.)"""
+    lam = 1e-6 * max(1.0, float(np.linalg.norm(J)))
+    A = np.vstack([J, lam * np.eye(J.shape[1])])
+    b = np.concatenate([-r0, np.zeros(J.shape[1])])
+    return np.clip(lsq_linear(A, b, bounds=(np.minimum(dlo, 0.0), np.maximum(dhi, 0.0)), method="bvls").x, dlo, dhi)
+
+
+def _steps(theta: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The central differences' rows (theta + steps, then theta - steps) and their steps h."""
     h = 1e-6 * np.maximum(1.0, np.abs(theta[cols]))
     steps = np.zeros((len(cols), len(theta)))
     steps[np.arange(len(cols)), cols] = h
-    t = np.asarray(_batched(frames)(np.vstack([theta + steps, theta - steps])), float)
-    k = len(cols)
+    return np.vstack([theta + steps, theta - steps]), h
+
+
+def _jacobian(t: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """(n_parts, 3, k) from the origins (2 k, n_parts, 3) at _steps' rows."""
+    k = len(h)
     return np.moveaxis((t[:k] - t[k:]) / (2 * h[:, None, None]), 0, -1)
+
+
+def _table_origins(problem, lo, hi, integ):
+    """The problem's TableOrigins (fit.origins), built once per native kernel set, or None."""
+    from genfit.fit.objective import native_of
+    from genfit.fit.origins import TableOrigins
+    nat = native_of(problem)
+    if nat is None:
+        return None
+    memo = nat.__dict__.setdefault("_origins", {})
+    key = (tuple(lo), tuple(hi))
+    if key not in memo:
+        memo[key] = TableOrigins.build(problem, nat, lo, hi, integ)
+    return memo[key]
 
 
 class IntegerMoves:
@@ -68,6 +113,15 @@ class IntegerMoves:
         self.ok = self.frames is not None and len(self.ints) > 0 and len(self.cont) > 0 and \
             any(_INDEX.match(lab) for lab in self.labels)
         self.families = sorted({m.group(1) for m in map(_INDEX.match, self.labels) if m})
+        self._problem = problem
+        self._table = None
+
+    def origins(self, thetas) -> tuple[np.ndarray, np.ndarray]:
+        """(S, n_parts, 3) part origins and (S, n_parts) activity of the rows of thetas: from the
+        native part table where it reproduces the frames (fit.origins), else the vmapped frames."""
+        if self._table is None:
+            self._table = _table_origins(self._problem, self.lo, self.hi, self.integ) or False
+        return self._table(thetas) if self._table else frames_many(self.frames, thetas)
 
     def neighbours(self, theta: np.ndarray) -> list[np.ndarray]:
         """Candidates with one integer parameter moved by +-1, the other parts kept in place."""
@@ -92,56 +146,79 @@ class IntegerMoves:
         return self._moved(theta, moves_of)
 
     def _moved(self, theta, moves_of) -> list[np.ndarray]:
+        """The moves' candidates, each re-solved so that its parts paired with the old ones stay in
+        place. One Gauss-Newton step first, for every candidate at once (three batched calls:
+        the candidates' origins, their steps, the steps' checks): exact for a row's origins
+        (linear in its parameters); scipy's dogbox costs ~1.5 ms of its own per solve (0.5 s of
+        the 2M temple's extraction), so only nonlinear targets, and solutions at a bound, go on
+        to it."""
         if not self.ok:
             return []
-        t_old, m_old = (np.asarray(v) for v in self.frames(theta))
-        out = []
+        jobs = []
         for j in self.ints:
             for n, new_index, fam in moves_of(theta[j]):
                 if n < self.lo[j] or n > self.hi[j] or n == theta[j]:
                     continue
                 cand = theta.copy()
                 cand[j] = n
-                a, b = _pairs(self.labels, new_index, fam)
-                x = self._solve(cand, t_old, m_old, a, b)
-                if x is not None:
-                    out.append(x)
+                cand[self.cont] = np.clip(cand[self.cont], self.lo[self.cont], self.hi[self.cont])
+                jobs.append((cand,) + _pairs(self.labels, new_index, fam))
+        if not jobs:
+            return []
+        t, act = self.origins(np.vstack([theta[None]] + [c[None] for c, _, _ in jobs]))
+        t_old, m_old = t[0], act[0]
+        cont, lo, hi = self.cont, self.lo[self.cont], self.hi[self.cont]
+        live = []  # (cand, b, target, residual at cand)
+        for (cand, a, b), t_new, m_new in zip(jobs, t[1:], act[1:]):
+            keep = m_old[a] & m_new[b]
+            if keep.sum() >= 2:
+                a, b = a[keep], b[keep]
+                live.append((cand, b, t_old[a], (t_new[b] - t_old[a]).ravel()))
+        if not live:
+            return []
+        rows, hs = zip(*(_steps(cand, cont) for cand, *_ in live))
+        tj = self.origins(np.vstack(rows))[0]
+        k2 = 2 * len(cont)
+        xs, predicted = [], []
+        for i, (cand, b, target, r0) in enumerate(live):
+            J = _jacobian(tj[i * k2:(i + 1) * k2], hs[i])[b].reshape(-1, len(cont))
+            u0 = cand[cont]
+            u = u0 - np.linalg.lstsq(J, r0, rcond=None)[0]
+            if not (np.all(u >= lo) and np.all(u <= hi)):  # the step leaves the bounds: the linearisation's
+                u = u0 + _bounded_step(J, r0, lo - u0, hi - u0)  # bounded optimum
+            x = cand.copy()
+            x[cont] = u
+            xs.append(x)
+            predicted.append(r0 + J @ (u - u0))
+        tx = self.origins(np.vstack(xs))[0]
+        out = []
+        for (cand, b, target, r0), x, t_x, pred in zip(live, xs, tx, predicted):
+            # checked: the origins at x are the linearisation's (a row's, linear in its parameters)
+            if np.linalg.norm((t_x[b] - target).ravel() - pred) <= 1e-7 * max(1.0, float(np.linalg.norm(r0))):
+                out.append(x)
+                continue
+            x = self._solve(cand, b, target, cand[cont])
+            if x is not None:
+                out.append(x)
         return out
 
-    def _solve(self, cand, t_old, m_old, a, b):
-        _, m_new = (np.asarray(v) for v in self.frames(cand))
-        keep = m_old[a] & m_new[b]
-        if keep.sum() < 2:
-            return None
-        a, b = a[keep], b[keep]
+    def _solve(self, cand, b, target, u0):
+        """The candidate whose parts b lie on `target`, by bounded least squares from u0."""
         cont, lo, hi = self.cont, self.lo[self.cont], self.hi[self.cont]
-        target = t_old[a]
 
         def res(u):
             th = cand.copy()
             th[cont] = u
-            return (np.asarray(self.frames(jnp.asarray(th))[0])[b] - target).ravel()
+            return (self.origins(th[None])[0][0][b] - target).ravel()
 
         def jac(u):
             th = cand.copy()
             th[cont] = u
-            return frames_jacobian(self.frames, th, cont)[b].reshape(-1, len(cont))
-
-        u0 = np.clip(cand[cont], lo, hi)
-        # one Gauss-Newton step first: exact for a row's origins (linear in its parameters), and
-        # checked by one more evaluation; scipy's dogbox costs ~1.5 ms of its own per solve (0.5 s
-        # of the 2M temple's extraction). Nonlinear targets, and solutions at a bound, go on to it.
-        r0 = res(u0)
-        x = u0 - np.linalg.lstsq(jac(u0), r0, rcond=None)[0]
-        if np.all(x >= lo) and np.all(x <= hi):
-            if np.linalg.norm(res(x)) <= 1e-9 * max(1.0, float(np.linalg.norm(r0))):
-                out = cand.copy()
-                out[cont] = x
-                return out
-            u0 = x
+            rows, h = _steps(th, cont)
+            return _jacobian(self.origins(rows)[0], h)[b].reshape(-1, len(cont))
         try:
             # dogbox: 2 evaluations for these (linear) targets; scipy 1.17's trf stopped at 30, 5e-6 short of a bound
-            r = least_squares(res, u0, jac=jac, bounds=(lo, hi), max_nfev=30, method="dogbox")
+            r = least_squares(res, np.clip(u0, lo, hi), jac=jac, bounds=(lo, hi), max_nfev=30, method="dogbox")
         except ValueError:
             return None
         out = cand.copy()
@@ -195,10 +272,13 @@ def without_part(moves: IntegerMoves, theta: np.ndarray, part: int, tol: float) 
     """The neighbour (moves.neighbours) with fewer active parts in which no part stands where
     `part` stood (within tol, m): the row shrunk at that end, the others kept in place. Of
     several, the one that loses fewest parts (a stair's step is a riser and a tread)."""
-    t_old, m_old = (np.asarray(v) for v in moves.frames(theta))
+    cands = moves.neighbours(theta)
+    if not cands:
+        return None
+    t, act = moves.origins(np.vstack([theta[None]] + [c[None] for c in cands]))
+    t_old, m_old = t[0], act[0]
     best, kept = None, -1
-    for cand in moves.neighbours(theta):
-        t_new, m_new = (np.asarray(v) for v in moves.frames(cand))
+    for cand, t_new, m_new in zip(cands, t[1:], act[1:]):
         if m_new.sum() >= m_old.sum() or m_new.sum() <= kept:
             continue
         if np.all(np.linalg.norm(t_new[m_new] - t_old[part], axis=1) > tol):

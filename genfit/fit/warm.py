@@ -16,7 +16,7 @@ import weakref
 
 import numpy as np
 
-from genfit.fit.moves import IntegerMoves, frames_jacobian
+from genfit.fit.moves import IntegerMoves
 from genfit.fit.objective import BLOCKS, Objective, block_size, distances, native_of, over_blocks
 from genfit.problem import FitProblem
 
@@ -122,5 +122,5 @@ def warm_search(problem: FitProblem, nat, lo, hi, integ, popsize: int) -> WarmUp
         moves = IntegerMoves(problem, lo, hi, integ)
         if moves.ok:
             yield lambda: moves.frames(theta)
-            yield lambda: frames_jacobian(problem.part_frames, theta, moves.cont)
+            yield lambda: moves.origins(np.repeat(theta[None], 2, axis=0))  # the table's, else the vmapped frames
     return WarmUp(calls())
