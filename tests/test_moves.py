@@ -107,3 +107,27 @@ def test_the_halving_move_leaves_the_half_step_trap():
     assert out[4] == 8
     assert abs(out[5] - 0.15) < 2e-3 and abs(out[6] - 0.30) < 2e-3
     assert np.linalg.norm(out[:2] - [5, 1]) < 0.03, out  # the trap started 0.15 m away (width polished only briefly)
+
+
+def test_part_origins_from_the_native_table_equal_the_model_frames():
+    """The moves read the parts' origins and activity from the native part table (fit.origins):
+    every standard model with repeated parts gives the same as its own part_frames, at random
+    candidates (counts below their maxima: inactive instances included)."""
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.moves import IntegerMoves, frames_many
+    from genfit.fit.origins import TableOrigins
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    for model, sets in (("stdlib:column_row", dict(base=[1.5], height=[8.0])), ("stdlib:stairway", {}),
+                        ("stdlib:temple", {})):
+        pb = compile_problem(load_model(model), ScanInfo((-17, -10, 0), (17, 10, 11)), sets=sets)
+        lo, hi, integ = *pb.spec.bounds(), pb.spec.integrality()
+        mv = IntegerMoves(pb, lo, hi, integ)
+        rng = np.random.default_rng(3)
+        th = lo + rng.random((30, len(lo))) * (hi - lo)
+        th[:, integ] = np.round(th[:, integ])
+        t, act = mv.origins(th)
+        assert isinstance(mv._table, TableOrigins), model  # not the vmapped frames' fallback
+        t0, act0 = frames_many(pb.part_frames, th)
+        assert (act == act0).all() and 0 < act.sum() < act.size, model
+        assert np.abs(t - t0)[act].max() < 1e-9, model

@@ -9,6 +9,7 @@ import numpy as np
 
 from genfit.fit.moves import weak_part
 from genfit.fit.objective import box_volume
+from genfit.fit.origins import active_of
 from genfit.fit.pool import INLIER_SIGMAS, SHELL, Pool
 from genfit.fit.support import part_support
 from genfit.problem import FitProblem
@@ -71,7 +72,7 @@ def doubt(problem: FitProblem, run: dict, remaining: np.ndarray, pool: Pool, aut
                 else f"the candidate ({n_in} inliers) {REJECTED}"
     if problem.part_frames is not None and any("[" in lab for lab in problem.part_labels):
         sup = part_support(problem, theta, remaining[near], thr)
-        weak = weak_part(problem.part_labels, np.asarray(problem.part_frames(theta)[1]), sup, DOUBT_SHARE)
+        weak = weak_part(problem.part_labels, active_of(problem, theta), sup, DOUBT_SHARE)
         if weak is not None:
             return f"its part {problem.part_labels[weak]} holds {int(sup[weak])} of {int(sup.max())} inliers"
     return None

@@ -57,8 +57,10 @@ class TableOrigins:
             th[integ] = np.round(hi[integ] if top else th[integ])
             tests.append(th)
         tests = np.array(tests)
+        if len(set(labels)) != len(labels):
+            return None  # parts are matched to the table by label
         try:
-            want = [tuple(np.asarray(v) for v in problem.part_frames(th)) for th in tests]
+            want = [_frames_of(problem, th) for th in tests]
             tab = np.asarray(nat.table(tests, 1.0, 0.0, 1)[0], float)
         except Exception:  # noqa: BLE001  the moves keep the vmapped frames
             return None
@@ -99,3 +101,19 @@ class TableOrigins:
             return None  # nothing active at the tests: nothing checked
         return cls(nat, origin, np.array(t_cols), np.array(d_cols), np.array(k, float), np.array(mask_col),
                    np.array(range_cols))
+
+
+def _frames_of(problem, theta) -> tuple[np.ndarray, np.ndarray]:
+    """(n_parts, 3) origins (NaN where inactive) and (n_parts,) activity at theta, from the
+    model's parts (`problem.parts`: the evaluation compile_problem traced already; part_frames'
+    own trace cost ~0.5 s of a fresh process's first search)."""
+    at = {p["label"]: p["t"] for p in problem.parts(theta)}
+    t = np.array([at.get(lab, np.full(3, np.nan)) for lab in problem.part_labels], float)
+    return t, np.array([lab in at for lab in problem.part_labels])
+
+
+def active_of(problem, theta) -> np.ndarray:
+    """(n_parts,) whether each part of problem.part_labels is active at theta."""
+    if len(set(problem.part_labels)) != len(problem.part_labels):
+        return np.asarray(problem.part_frames(theta)[1])
+    return _frames_of(problem, theta)[1]

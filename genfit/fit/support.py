@@ -6,6 +6,7 @@ import numpy as np
 
 from genfit.fit.objective import over_blocks
 from genfit.fit.moves import IntegerMoves, weak_end, without_part
+from genfit.fit.origins import active_of
 from genfit.fit.polish import newton
 from genfit.problem import FitProblem
 
@@ -38,7 +39,7 @@ def prune(problem: FitProblem, obj, moves: IntegerMoves, theta, near: np.ndarray
     tol = 1e-3 * float(np.linalg.norm(near.max(0) - near.min(0)))
     for _ in range(max_parts):
         sup = part_support(problem, theta, near, t)
-        active = np.asarray(problem.part_frames(theta)[1])
+        active = active_of(problem, theta)
         weak = weak_end(problem.part_labels, active, sup)
         if weak is None:
             break

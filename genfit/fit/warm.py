@@ -121,6 +121,5 @@ def warm_search(problem: FitProblem, nat, lo, hi, integ, popsize: int) -> WarmUp
                 yield lambda m=m: viol(np.repeat(theta[None], m, axis=0))
         moves = IntegerMoves(problem, lo, hi, integ)
         if moves.ok:
-            yield lambda: moves.frames(theta)
             yield lambda: moves.origins(np.repeat(theta[None], 2, axis=0))  # the table's, else the vmapped frames
     return WarmUp(calls())
