@@ -150,8 +150,8 @@ def test_kernels_are_cached_by_structure(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("model", ["stdlib:column_row", "stdlib:stairway", "stdlib:temple", "stdlib:box", "stdlib:plane"])
 def test_culled_sums_equal_the_whole_scan(model, monkeypatch):
-    """The search's float32 sums visit only the cells near a candidate's parts (compiler.cells):
-    they equal the kernel's sum over every point, for random candidates (fat, overlapping and
+    """The search's sums (float32, and float64 on the same subsample) visit only the cells near a
+    candidate's parts (compiler.cells): they equal the kernel's sum over every point, for random candidates (fat, overlapping and
     inactive parts), candidates near the truth, and one with a non-finite parameter."""
     truth, sets = SCENES[model]
     pts = _points(model, truth, n=8000)
@@ -168,9 +168,12 @@ def test_culled_sums_equal_the_whole_scan(model, monkeypatch):
     assert cells.nx * cells.ny >= 100  # a grid of many cells: the culling is exercised
     for sigma in (0.3, 0.02):
         got = nat.values(th, rel, sigma ** 2)
+        got64 = nat.values(th, rel, sigma ** 2, double=True)  # culled too: the search's subsample
         monkeypatch.setattr(native, "MIN_POINTS", 10 ** 9)
         want = nat.values(th, rel, sigma ** 2)
+        want64 = nat.values(th, rel, sigma ** 2, double=True)
         monkeypatch.undo()
-        assert np.isnan(got[-1]) == np.isnan(want[-1])
+        assert np.isnan(got[-1]) == np.isnan(want[-1]) and np.isnan(got64[-1]) == np.isnan(want64[-1])
         np.testing.assert_allclose(got[:-1], want[:-1], rtol=1e-5, atol=1e-3)
+        np.testing.assert_allclose(got64[:-1], want64[:-1], rtol=1e-12)
         assert np.ptp(want[:-1]) > 1.0

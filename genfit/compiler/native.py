@@ -39,7 +39,8 @@ _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, fro
     "disc": lambda p: p[0], "cylinder": lambda p: p[0], "cone": lambda p: jnp.maximum(p[0], p[1]),
     "sphere": lambda p: p[0], "torus": lambda p: p[0] + p[1],
 }
-CUT_SIGMAS = 4.001  # the float32 sums' culling distance: beyond 4 sigma a point's term is exactly 1
+CUT_SIGMAS = {False: 4.001, True: 8.001}  # the culled sums' distance: beyond it (float32: 4 sigma,
+                                          # float64: 8) a point's term is exactly 1
 BATCH = 128  # rows of the part table per call of its jitted program (one shape: one trace per problem)
 def enabled() -> bool:
     return os.environ.get("GENFIT_NATIVE", "1") not in ("0", "false", "no")
@@ -58,7 +59,7 @@ class Native:
         self.failed: str | None = None  # why a kernel could not be built (the fit stays on XLA)
         self._lock = threading.Lock()
         self._pts: dict[bool, tuple] = {}
-        self._cell_sets: tuple = (None, None)
+        self._cell_sets: dict[bool, tuple] = {False: (None, None), True: (None, None)}
 
     @property
     def source(self) -> str:
@@ -130,8 +131,7 @@ class Native:
         self.kernel(double)(tab, 0, 0, pts, pts, pts, 0, 0, ft(1.0), out)
         none = np.zeros(0, np.int64)
         self._ranged(double)(tab, 0, 0, pts, pts, pts, none, none, ft(1.0), out)
-        if not double:
-            Cells.of(np.zeros((1, 3)), ft).bind(self._culled(double), 1.0)(tab, 0, 0, pts, pts, pts, 0, 0, ft(1.0), out)
+        Cells.of(np.zeros((1, 3)), ft).bind(self._culled(double), 1.0)(tab, 0, 0, pts, pts, pts, 0, 0, ft(1.0), out)
 
     def sqdistances(self, theta, points, table=None) -> np.ndarray | None:
         """(n,) squared distances of the points to the model at theta (float64), or None where
@@ -159,12 +159,12 @@ class Native:
             self._pts[double] = (points, soa)
         return soa
 
-    def _cells(self, points) -> Cells:
-        """The points sorted into cells (float32), once per point set."""
-        ref, cells = self._cell_sets
+    def _cells(self, points, double: bool) -> Cells:
+        """The points sorted into cells (in the kernel's float type), once per point set."""
+        ref, cells = self._cell_sets[double]
         if ref is not points:
-            cells = Cells.of(points, np.float32)
-            self._cell_sets = (points, cells)
+            cells = Cells.of(points, np.float64 if double else np.float32)
+            self._cell_sets[double] = (points, cells)
         return cells
 
     def values(self, thetas, points, s2, rho=0.0, double: bool = False) -> np.ndarray | None:
@@ -180,11 +180,13 @@ class Native:
         tab, extra = self.table(thetas, s2, rho, len(points))
         tab = np.ascontiguousarray(np.asarray(tab, ft))
         inv, S, n = ft(1.0 / float(s2)), len(thetas), len(points)
-        if not double and n >= MIN_POINTS and (S >= 2 * THREADS or n < 8192 * THREADS):
-            # the search's generations: each candidate visits the cells near its parts (compiler.cells);
-            # beyond 4 sigma float32's _exp is 0, so a point left out counts exactly 1
-            cells = self._cells(points)
-            kern = cells.bind(self._culled(False), CUT_SIGMAS * float(np.sqrt(s2)))
+        if n >= MIN_POINTS and (S >= 2 * THREADS or n < 8192 * THREADS) and \
+                (not double or self._cell_sets[False][0] is points):
+            # the search's generations, and in float64 the moves and harmonic polishes on the same
+            # subsample: each candidate visits the cells near its parts (compiler.cells); beyond the
+            # cut the kernel's _exp is 0, so a point left out counts exactly 1
+            cells = self._cells(points, double)
+            kern = cells.bind(self._culled(double), CUT_SIGMAS[double] * float(np.sqrt(s2)))
             out = np.zeros(S)
             run_shares(kern, tab, cells.soa, inv, [(a, b, 0, n, out) for a, b in split(S)] if THREADS > 1 else
                  [(0, S, 0, n, out)])

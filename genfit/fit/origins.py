@@ -16,8 +16,6 @@ import re
 
 import numpy as np
 
-from genfit.compiler.kinds import LAYOUT
-
 _INDEX = re.compile(r"^(.*)\[(\d+)\]$")
 
 
@@ -78,7 +76,7 @@ class TableOrigins:
                 tc = [o + 9, o + 10, o + 11]
                 dc = [o + 12, o + 13, o + 14] if s.array else [-1, -1, -1]
                 rc = [o + 15, o + 16] if s.array else [-1, -1]
-                mc = o + 12 + (6 if s.array else 0) + len(LAYOUT[s.kind])
+                mc = o + s.width - 1  # a slot's last column: whether the part is active
                 ok = True
                 for th_i, (t_want, a_want) in enumerate(want):
                     row = tab[th_i]
