@@ -42,6 +42,8 @@ _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, fro
 CUT_SIGMAS = {False: 4.001, True: 8.001}  # the culled sums' distance: beyond it (float32: 4 sigma,
                                           # float64: 8) a point's term is exactly 1
 BATCH = 128  # rows of the part table per call of its jitted program (one shape: one trace per problem)
+
+
 def enabled() -> bool:
     return os.environ.get("GENFIT_NATIVE", "1") not in ("0", "false", "no")
 
@@ -169,7 +171,9 @@ class Native:
 
     def values(self, thetas, points, s2, rho=0.0, double: bool = False) -> np.ndarray | None:
         """The objective of each row of thetas, or None where the kernel is not available.
-        double: in float64 (the polish), else float32 (the search)."""
+        double: in float64 (the polish), else float32 (the search). The search's subsample (the
+        float32 calls' points, and float64 calls on the same points) is scored culled: each
+        candidate only on the cells near its parts (compiler.cells)."""
         thetas = np.asarray(thetas, float)
         kern = self.kernel(double)
         if kern is None:
@@ -188,8 +192,8 @@ class Native:
             cells = self._cells(points, double)
             kern = cells.bind(self._culled(double), CUT_SIGMAS[double] * float(np.sqrt(s2)))
             out = np.zeros(S)
-            run_shares(kern, tab, cells.soa, inv, [(a, b, 0, n, out) for a, b in split(S)] if THREADS > 1 else
-                 [(0, S, 0, n, out)])
+            shares = split(S) if THREADS > 1 else [(0, S)]
+            run_shares(kern, tab, cells.soa, inv, [(a, b, 0, n, out) for a, b in shares])
             return out + np.asarray(extra, float)
         if THREADS > 1 and S >= 2 * THREADS:  # contiguous shares of the candidates, the first scored here
             out = np.zeros((1, S))
