@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from genfit.compiler.kinds import LAYOUT
 
-VERSION = 8  # of the generated code: part of the cache key
+VERSION = 9  # of the generated code: part of the cache key
 KINDS = ("plane", "rectangle", "disc", "box", "cylinder", "cone", "sphere", "torus")
 
 
@@ -210,7 +210,7 @@ def source(slots: tuple[Slot, ...], double: bool, dist: bool = False) -> str:
 
     body = pre + dispatch("out[c] = acc")
     out = "\n".join(head + ["        " + ln for ln in body]) + "\n"
-    return out if dist else out + _RANGED + _culled(slots, pre, dispatch("tot += acc"))
+    return out if dist else out + _RANGED + _culled(slots, pre)
 
 
 _RANGED = """
@@ -263,29 +263,33 @@ def _boxes(j: int, s: Slot) -> list[str]:
     return [f"if A{j}:"] + ["    " + ln for ln in code]
 
 
-def _culled(slots: tuple[Slot, ...], pre: list[str], loop: list[str]) -> str:
+def _culled(slots: tuple[Slot, ...], pre: list[str]) -> str:
     """The module's `culled`: the robust sums of candidates c0 <= c < c1 over points sorted into a
     plane grid of cells (compiler.cells), visiting only the cells that some active part's box
     covers; a point outside them lies farther than `cut` from every part, where its term is
     exactly 1 (the caller's cut: 4 sigma in float32, 8 sigma in float64, where `_exp` is 0).
     The boxes stamp at most as many cells as the grid has (else the candidate is scanned whole);
-    the stamped cells, sorted, are runs of contiguous points, each summed by `loop` (the
-    kernel's own point loop, the candidate's row read once)."""
+    the stamped cells (scanned from the lowest to the highest) are runs of contiguous points,
+    each summed by `kernel` (a copy of its point loops inlined here was no faster and doubled
+    the module's compile time)."""
     body = pre + ["ALL = False", "nhit = 0", "budget = nc"]
     for j, s in enumerate(slots):
         body += _boxes(j, s)
-    body += ["nhit = 0 if ALL else nhit", "hits = np.sort(hit[:nhit])", "nh = 1 if ALL else nhit",
-             "tot = 0.0", "seen = 0", "r = 0",
-             "while r < nh:",
-             "    if ALL:", "        i0 = 0", "        i1 = n", "        r = nh",
-             "    else:",  # a run of consecutive cells
-             "        a = hits[r]", "        b = a + 1", "        r += 1",
-             "        while r < nh and hits[r] == b:", "            b += 1", "            r += 1",
-             "        i0 = starts[a]", "        i1 = starts[b]",
+    # one call site of `kernel`: numba compiles the callee into each one (two had cost ~8 s more)
+    body += ["first = 0 if ALL else nc", "last = 0 if ALL else -1",
+             "for r in range(0 if ALL else nhit):", "    first = min(first, hit[r])", "    last = max(last, hit[r])",
+             "tot = 0.0", "seen = 0", "q = first",
+             "while q <= last:",
+             "    if ALL:", "        i0 = 0", "        i1 = n", "        q = last + 1",
+             "    else:",  # the next run of consecutive stamped cells: contiguous points
+             "        if stamp[q] != c:", "            q += 1", "            continue",
+             "        a = q",
+             "        while q <= last and stamp[q] == c:", "            q += 1",
+             "        i0 = starts[a]", "        i1 = starts[q]",
              "    if i1 > i0:",
-             "        xs = px[i0:i1]", "        ys = py[i0:i1]", "        zs = pz[i0:i1]", "        m = i1 - i0"]
-    body += ["        " + ln for ln in loop]
-    body += ["        seen += m", "out[c] = tot + (n - seen)"]
+             "        kernel(tab, c, c + 1, px, py, pz, i0, i1, inv, part)",
+             "        tot += part[c]", "        seen += i1 - i0",
+             "out[c] = tot + (n - seen)"]
     return _CULLED_HEAD.replace("MAX_INSTANCES", str(MAX_INSTANCES)) + "\n".join("        " + ln for ln in body) + "\n"
 
 
@@ -341,5 +345,6 @@ def culled(tab, c0, c1, px, py, pz, starts, ax0, ax1, g0, g1, icell, nx, ny, cut
     nc = nx * ny
     stamp = np.full(nc, -1, np.int64)
     hit = np.empty(nc, np.int64)
+    part = np.zeros(out.shape[0], np.float64)
     for c in range(c0, c1):
 """
