@@ -187,28 +187,23 @@ def source(slots: tuple[Slot, ...], double: bool, dist: bool = False) -> str:
             code += one(" - F(1.0)") + one(" + F(1.0)")
         return code
 
-    def loop(near: bool, caps: bool, end: str) -> list[str]:
+    def loop(near: bool, caps: bool) -> list[str]:
         code = ["acc = F(0.0)", "for ip in range(m):", "    x = xs[ip]", "    y = ys[ip]", "    z = zs[ip]",
                 "    d2 = FAR"]
         for j, s in enumerate(slots):
             code += ["    " + ln for ln in part_code(j, s, near, caps)]
         if dist:
             return code + ["    out[ip] = d2"]
-        return code + ["    acc += F(1.0) - _exp(-d2 * inv)", end]
+        return code + ["    acc += F(1.0) - _exp(-d2 * inv)", "out[c] = acc"]
 
-    def dispatch(end: str) -> list[str]:
-        """The loop over xs, ys, zs (m points) in the version the candidate's flags pick."""
-        versions = [(n, c) for n in ((True, False) if near_flags else (True,))
-                    for c in ((False, True) if cap_flags else (False,))]
-        code = []
-        for i, (n, c) in enumerate(versions):
-            cond = " and ".join(([("NEAR" if n else "not NEAR")] if near_flags else []) +
-                                ([("CAPS" if c else "not CAPS")] if cap_flags else [])) or "True"
-            code.append(("if " if i == 0 else "elif ") + cond + ":")
-            code += ["    " + ln for ln in loop(n, c, end)]
-        return code
-
-    body = pre + dispatch("out[c] = acc")
+    versions = [(n, c) for n in ((True, False) if near_flags else (True,))
+                for c in ((False, True) if cap_flags else (False,))]
+    body = list(pre)
+    for i, (n, c) in enumerate(versions):
+        cond = " and ".join(([("NEAR" if n else "not NEAR")] if near_flags else []) +
+                            ([("CAPS" if c else "not CAPS")] if cap_flags else [])) or "True"
+        body.append(("if " if i == 0 else "elif ") + cond + ":")
+        body += ["    " + ln for ln in loop(n, c)]
     out = "\n".join(head + ["        " + ln for ln in body]) + "\n"
     return out if dist else out + _RANGED + _culled(slots, pre)
 

@@ -10,14 +10,15 @@ model's own rule. Moves are kept while they lower the objective.
 from __future__ import annotations
 
 import functools
-import re
+import weakref
 
 import numpy as np
 from scipy.optimize import least_squares, lsq_linear
 
+from genfit.fit.objective import native_of
+from genfit.fit.origins import INDEX, TableOrigins
 from genfit.jaxcfg import jax
 
-_INDEX = re.compile(r"^(.*)\[(\d+)\]$")
 
 
 def _pairs(labels: list[str], new_index, family: str | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -27,7 +28,7 @@ def _pairs(labels: list[str], new_index, family: str | None = None) -> tuple[np.
     where = {lab: i for i, lab in enumerate(labels)}
     a, b = [], []
     for i, lab in enumerate(labels):
-        m = _INDEX.match(lab)
+        m = INDEX.match(lab)
         if m and (family is None or m.group(1) == family):
             k = new_index(int(m.group(2)))
             j = None if k is None else where.get(f"{m.group(1)}[{k}]")
@@ -89,14 +90,15 @@ def _jacobian(t: np.ndarray, h: np.ndarray) -> np.ndarray:
     return np.moveaxis((t[:k] - t[k:]) / (2 * h[:, None, None]), 0, -1)
 
 
+_TABLES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # native kernel set -> {bounds: TableOrigins}
+
+
 def _table_origins(problem, lo, hi, integ):
     """The problem's TableOrigins (fit.origins), built once per native kernel set, or None."""
-    from genfit.fit.objective import native_of
-    from genfit.fit.origins import TableOrigins
     nat = native_of(problem)
     if nat is None:
         return None
-    memo = nat.__dict__.setdefault("_origins", {})
+    memo = _TABLES.setdefault(nat, {})
     key = (tuple(lo), tuple(hi))
     if key not in memo:
         memo[key] = TableOrigins.build(problem, nat, lo, hi, integ)
@@ -111,8 +113,8 @@ class IntegerMoves:
         self.cont = np.flatnonzero(~integrality & (hi > lo))
         self.ints = np.flatnonzero(integrality & (hi > lo))
         self.ok = self.frames is not None and len(self.ints) > 0 and len(self.cont) > 0 and \
-            any(_INDEX.match(lab) for lab in self.labels)
-        self.families = sorted({m.group(1) for m in map(_INDEX.match, self.labels) if m})
+            any(INDEX.match(lab) for lab in self.labels)
+        self.families = sorted({m.group(1) for m in map(INDEX.match, self.labels) if m})
         self._problem = problem
         self._table = None
 
@@ -147,11 +149,11 @@ class IntegerMoves:
 
     def _moved(self, theta, moves_of) -> list[np.ndarray]:
         """The moves' candidates, each re-solved so that its parts paired with the old ones stay in
-        place. One Gauss-Newton step first, for every candidate at once (three batched calls:
-        the candidates' origins, their steps, the steps' checks): exact for a row's origins
-        (linear in its parameters); scipy's dogbox costs ~1.5 ms of its own per solve (0.5 s of
-        the 2M temple's extraction), so only nonlinear targets, and solutions at a bound, go on
-        to it."""
+        place. One Gauss-Newton step for every candidate at once (three batched calls: the
+        candidates' origins, their steps, the steps' checks), or where it leaves the bounds the
+        linearisation's bounded optimum: exact for a row's origins (linear in its parameters).
+        Only where the check finds the origins nonlinear does scipy's dogbox go on (~17 ms a
+        solve)."""
         if not self.ok:
             return []
         jobs = []
@@ -235,7 +237,7 @@ def weak_end(labels: list[str], active: np.ndarray, support: np.ndarray) -> int 
     its name's active parts; None when every end is supported."""
     groups: dict[str, list[tuple[int, int]]] = {}
     for i, lab in enumerate(labels):
-        m = _INDEX.match(lab)
+        m = INDEX.match(lab)
         if m and active[i]:
             groups.setdefault(m.group(1), []).append((int(m.group(2)), i))
     for parts in groups.values():
@@ -255,7 +257,7 @@ def weak_part(labels: list[str], active: np.ndarray, support: np.ndarray, share:
     with a column standing on the platform between real ones (a comb), or one off the real row."""
     groups: dict[str, list[int]] = {}
     for i, lab in enumerate(labels):
-        m = _INDEX.match(lab)
+        m = INDEX.match(lab)
         if m and active[i]:
             groups.setdefault(m.group(1), []).append(i)
     for parts in groups.values():

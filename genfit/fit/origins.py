@@ -7,8 +7,9 @@ every fresh process its trace cost ~0.8 s and its compile ~0.3 s (a column row),
 search's path. The native part table (compiler.native), which the search has traced and
 compiled already, holds the same origins: each part's frame and, for a translational loop
 lowered to an array, its first instance, its step and its range. `TableOrigins` reads them
-from there, once it has checked that they agree with `part_frames` at test candidates; where
-they do not (a structure the table lays out otherwise), the moves keep the vmapped frames.
+from there, once it has checked that they agree with the model's own parts (`problem.parts`) at
+test candidates; where they do not (a structure the table lays out otherwise), the moves keep
+the vmapped frames.
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ import re
 
 import numpy as np
 
-_INDEX = re.compile(r"^(.*)\[(\d+)\]$")
+INDEX = re.compile(r"^(.*)\[(\d+)\]$")  # a repeated part's label: `name[k]`
 
 
 class TableOrigins:
@@ -42,11 +43,11 @@ class TableOrigins:
 
     @classmethod
     def build(cls, problem, nat, lo, hi, integ) -> TableOrigins | None:
-        """The table's origins for `problem`, or None where they do not reproduce its
-        part_frames (origins of the active parts, and every part's activity) at test candidates."""
-        if nat is None or problem.part_frames is None:
-            return None
+        """The table's origins for `problem`, or None where they do not reproduce its parts
+        (origins of the active parts, and every part's activity) at test candidates."""
         slots, labels = nat.slots, problem.part_labels
+        if len(set(labels)) != len(labels):
+            return None  # parts are matched to the table by label
         lo, hi, integ = np.asarray(lo, float), np.asarray(hi, float), np.asarray(integ, bool)
         rng = np.random.default_rng(0)
         tests = []
@@ -55,8 +56,6 @@ class TableOrigins:
             th[integ] = np.round(hi[integ] if top else th[integ])
             tests.append(th)
         tests = np.array(tests)
-        if len(set(labels)) != len(labels):
-            return None  # parts are matched to the table by label
         try:
             want = [_frames_of(problem, th) for th in tests]
             tab = np.asarray(nat.table(tests, 1.0, 0.0, 1)[0], float)
@@ -66,7 +65,7 @@ class TableOrigins:
         scale = 1e-9 * max(1.0, float(np.abs(tab).max(initial=0.0)))
         t_cols, d_cols, k, mask_col, range_cols = [], [], [], [], []
         for i, lab in enumerate(labels):
-            m = _INDEX.match(lab)
+            m = INDEX.match(lab)
             found = []
             for s in slots:
                 if s.array != (m is not None):
