@@ -10,7 +10,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 failed = []
-for name in ("objective_speed", "fit_row", "cli", "temple", "theseus", "stairs", "uncertainty", "export", "papercraft",
+for name in ("objective_speed", "fit_row", "cli", "temple", "temple_model", "theseus", "stairs", "uncertainty", "export", "papercraft",
              "ridge", "mesh_pose"):
     print(f"== {name} ==", flush=True)
     if subprocess.run([sys.executable, str(HERE / f"{name}.py")]).returncode != 0:

@@ -22,7 +22,7 @@ def scan_of(model: str, truth: dict, n: int, noise: float, outliers: float, seed
     return synthetic_scan(pb.parts(np.zeros(0)), n, noise, outliers, np.random.default_rng(seed))
 
 
-def fit_points(model: str, pts, sets=None, bounds=None, noise=None, seed=0, objective="robust"):
+def fit_points(model: str, pts, sets=None, bounds=None, noise=None, seed=0, objective="robust", extra=None):
     from genfit.cloud import Cloud
     from genfit.compiler.lower import compile_problem
     from genfit.fit.run import FitConfig, fit
@@ -31,7 +31,7 @@ def fit_points(model: str, pts, sets=None, bounds=None, noise=None, seed=0, obje
     prog = load_model(model)
     pb = compile_problem(prog, ScanInfo.of(pts), sets=sets or {}, bounds=bounds or {})
     res = fit(pb, Cloud(np.asarray(pts, float), "test", "", len(pts), 0),
-              FitConfig(noise=noise, seed=seed, objective=objective))
+              FitConfig(noise=noise, seed=seed, objective=objective, extra=extra or {}))
     return res, pb
 
 

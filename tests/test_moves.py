@@ -131,3 +131,26 @@ def test_part_origins_from_the_native_table_equal_the_model_frames():
         t0, act0 = frames_many(pb.part_frames, th)
         assert (act == act0).all() and 0 < act.sum() < act.size, model
         assert np.abs(t - t0)[act].max() < 1e-9, model
+
+
+def test_a_composed_count_moves_with_the_unchanged_rows_held():
+    """The temple with 4 columns on a short side where there are 5: the move to 5 that holds the
+    long rows (whose number of columns it does not change) keeps the plan exactly; holding the
+    short rows' two misplaced columns as well would shift it."""
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.moves import IntegerMoves
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    pb = compile_problem(load_model("stdlib:temple"), ScanInfo((-17, -10, 0), (17, 10, 11)),
+                         sets=dict(base=[1.5], height=[8.0]))
+    names = pb.spec.names()
+    lo, hi = pb.spec.bounds()
+    mv = IntegerMoves(pb, lo, hi, pb.spec.integrality())
+    theta = np.array([0.0, 0.0, 0.0, 25.0, 15.0, 11, 4, 0.4, 2.5, 1.5, 1.5])
+    assert names[5:7] == ["long", "short"]
+    got = mv.neighbours(theta)
+    want = theta.copy()
+    want[6] = 5
+    assert any(np.allclose(c, want, atol=1e-6) for c in got)
+    held_all = [c for c in got if c[6] == 5 and not np.allclose(c, want, atol=1e-6)]
+    assert held_all and all(np.abs(c[:5] - theta[:5]).max() > 0.01 for c in held_all)

@@ -54,12 +54,95 @@ def test_composed_rows_distance_is_the_exact_minimum():
 
 def test_temple_recovers_the_colonnade():
     """Counts and plan from the model's own bounds, with the vertical structure (base, height,
-    plinth, margins) and the heading given: one fit finds all 28 columns."""
+    plinth, margins) and the heading given: one search over the temple's parameters on the scan
+    (the composed search switched off) finds all 28 columns."""
     pts = temple_points(40000, seed=2)
     sets = {k: np.atleast_1d(np.asarray(TRUTH[k], float)).tolist() for k in ("heading", "base", "height", "margin", "plinth")}
-    res, _ = fit_points("stdlib:temple", pts, sets=sets, noise=0.01, seed=0)
+    res, _ = fit_points("stdlib:temple", pts, sets=sets, noise=0.01, seed=0, extra={"compose": False})
+    assert res.objective["history"][0]["stage"] != "composed"
     p = res.instances[0].params
     assert (p["long"], p["short"]) == (11, 5)
     assert abs(p["length"] - 25) < 0.01 and abs(p["width"] - 15) < 0.01
     assert abs(p["radius"] - 0.4) < 3e-3
     assert np.linalg.norm(p["center"]) < 5e-3
+
+
+def test_temple_components_pass_fixed_values_along():
+    """The temple's component is ColumnRow, called by its four rows; a value the user set on the
+    temple (base) reaches the component only through an argument that passes it unchanged."""
+    pts = temple_points(2000, seed=3)
+    from genfit.compiler.lower import compile_problem
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    pb = compile_problem(load_model("stdlib:temple"), ScanInfo.of(pts), sets={"base": [1.5], "radius": [0.4]})
+    (comp,) = pb.meta["components"]()
+    assert comp.name == "ColumnRow" and set(comp.parts) == {"north", "south", "east", "west"}
+    assert comp.sets == {"base": [1.5], "radius": [0.4]}  # height is free on the temple: ColumnRow's own default
+    assert comp.problem.spec.names() == ["count", "first[0]", "first[1]", "last[0]", "last[1]"]
+    from genfit.compiler.components import _passed
+    assert _passed(load_model("stdlib:temple"), _problem(pts).spec, [s for s in load_model("stdlib:temple").main.body
+                                                                     if getattr(s, "name", "") == "north"]) == {}
+    row = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts))
+    assert row.meta["components"]() == []
+
+
+def test_origin_match_is_zero_on_the_truth_and_counts_missing_columns():
+    """fit.compose's step 2 objective: the temple's column feet against the 28 true ones (xy)."""
+    from genfit.fit.compose import _Match
+    from genfit.fit.moves import IntegerMoves
+    pts = temple_points(2000, seed=3)
+    pb = _problem(pts)
+    lo, hi = pb.spec.bounds()
+    moves = IntegerMoves(pb, lo, hi, pb.spec.integrality())
+    family = np.array([lab != "platform" for lab in pb.part_labels])
+    t, act = moves.origins(_theta(TRUTH)[None])
+    feet = t[0][act[0] & family]
+    assert len(feet) == 28
+    m = _Match(moves, family, feet, np.array([True, True, False]), None)
+    short4 = _theta({**TRUTH, "short": 4})  # 2 columns on each short row where there are 3, both off
+    v = m.values(np.stack([_theta(TRUTH), short4]), s2=0.05 ** 2)
+    assert v[0] < 1e-9
+    assert abs(v[1] - 10) < 1e-6  # 4 columns off the targets, 6 targets without a column
+
+
+def test_temple_from_its_rows_with_base_and_height_given():
+    """fit.compose: with only what column_row needs given (base, height), the temple is found
+    through its rows: counts, plan, radius and the platform."""
+    pts = temple_points(40000, seed=4)
+    sets = {"base": [1.5], "height": [8.0]}
+    res, _ = fit_points("stdlib:temple", pts, sets=sets, noise=0.01, seed=0)
+    p = res.instances[0].params
+    assert (p["long"], p["short"]) == (11, 5)
+    assert abs(p["length"] - 25) < 0.01 and abs(p["width"] - 15) < 0.01 and abs(p["heading"]) < 1e-3
+    assert abs(p["radius"] - 0.4) < 3e-3 and np.linalg.norm(p["center"]) < 5e-3
+    assert abs(p["plinth"] - 1.5) < 0.01 and np.allclose(p["margin"], [2.5, 1.5], atol=0.01)
+    assert res.objective["history"][0]["stage"] == "composed"
+
+
+def test_composed_search_falls_back_when_the_component_finds_nothing():
+    """No instance of the component (its fit exits 3), or no component at all: None, and the
+    caller searches the composite as before; nothing else is fitted."""
+    from genfit.cloud import Cloud
+    from genfit.compiler.lower import compile_problem
+    from genfit.diagnostics import FitFailure
+    from genfit.fit.compose import composed_search
+    from genfit.fit.run import FitConfig
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    pts = temple_points(2000, seed=3)
+    cloud = Cloud(pts, "test", "", len(pts), 0)
+    asked = []
+
+    def nothing(problem, cloud, cfg):
+        asked.append(problem.model)
+        raise FitFailure("no instance of ColumnRow found", file="test")
+
+    def never(*a, **k):
+        raise AssertionError("the composite's own search is the caller's")
+    rng = np.random.default_rng(0)
+    pb = compile_problem(load_model("stdlib:temple"), ScanInfo.of(pts), sets={"base": [1.5], "height": [8.0]})
+    assert composed_search(pb, cloud, pts, 0.01, FitConfig(), rng, None, nothing, never) is None
+    assert asked == ["ColumnRow"]
+    row = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts))
+    assert composed_search(row, cloud, pts, 0.01, FitConfig(), rng, None, nothing, never) is None
+    assert asked == ["ColumnRow"]

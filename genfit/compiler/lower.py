@@ -169,6 +169,12 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
                             lambda theta, s2, rho, n: terms(violation(theta), area(theta), s2, rho, n),
                             origin, spec.dim)
 
+    @functools.cache
+    def components():
+        """The composed model's components (compiler.components), compiled when first asked for."""
+        from genfit.compiler.components import components as of
+        return of(program, spec, scan, compile_problem, source_ref, np.asarray(origin))
+
     mid = np.zeros(spec.dim)
     if spec.dim:
         lo, hi = spec.bounds()
@@ -185,7 +191,7 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         part_frames=jax.jit(part_frames), area=jax.jit(area), template=template,
         feet=jax.jit(feet), sqdistance_warm=sqdistance_warm, native=native_kernel,
         meta={"freeform": any(has_feet(q.kind) for q in at_mid), "doc": program.main.doc, "class": program.main.cls, "n_free": len(free), "n_requires": len(program.main.requires),
-              "plane_size": plane_size,
+              "plane_size": plane_size, "components": components,
               "meta": {m.key: _meta_value(ev, m) for m in program.main.meta}},
     )
 

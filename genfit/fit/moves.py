@@ -115,6 +115,7 @@ class IntegerMoves:
         self.ok = self.frames is not None and len(self.ints) > 0 and len(self.cont) > 0 and \
             any(INDEX.match(lab) for lab in self.labels)
         self.families = sorted({m.group(1) for m in map(INDEX.match, self.labels) if m})
+        self._family = np.array([m.group(1) if m else "" for m in map(INDEX.match, self.labels)], dtype=object)
         self._problem = problem
         self._table = None
 
@@ -172,10 +173,10 @@ class IntegerMoves:
         cont, lo, hi = self.cont, self.lo[self.cont], self.hi[self.cont]
         live = []  # (cand, b, target, residual at cand)
         for (cand, a, b), t_new, m_new in zip(jobs, t[1:], act[1:]):
-            keep = m_old[a] & m_new[b]
-            if keep.sum() >= 2:
-                a, b = a[keep], b[keep]
-                live.append((cand, b, t_old[a], (t_new[b] - t_old[a]).ravel()))
+            for sel in self._anchors(a, m_old, m_new):
+                keep = m_old[a] & m_new[b] & sel
+                if keep.sum() >= 2:
+                    live.append((cand, b[keep], t_old[a[keep]], (t_new[b[keep]] - t_old[a[keep]]).ravel()))
         if not live:
             return []
         rows, hs = zip(*(_steps(cand, cont) for cand, *_ in live))
@@ -203,6 +204,22 @@ class IntegerMoves:
             if x is not None:
                 out.append(x)
         return out
+
+    def _anchors(self, a, m_old, m_new) -> list[np.ndarray]:
+        """Which of the pairs a (old parts) hold the candidate in place: all of them, and where the
+        move changed the number of some names' active parts but not of others, also those of the
+        unchanged names alone. A temple whose short rows hold 2 columns where there are 3: grown to
+        3, the long rows keep their places and the short rows' spacing follows from them, where
+        holding the 2 wrong columns too shifts the whole plan (the 200k temple: 147,590 against
+        121,692 for the long rows held, below the 4-column plan's 126,682)."""
+        every = np.ones(len(a), bool)
+        if len(self.families) < 2:
+            return [every]
+        fam = self._family
+        changed = {f for f in self.families if int(m_old[fam == f].sum()) != int(m_new[fam == f].sum())}
+        if not changed or len(changed) == len(self.families):
+            return [every]
+        return [every, ~np.isin(fam[a], sorted(changed))]
 
     def _solve(self, cand, b, target, u0):
         """The candidate whose parts b lie on `target`, by bounded least squares from u0."""

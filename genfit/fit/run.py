@@ -14,6 +14,7 @@ from genfit.fit.objective import (CULL_SIGMAS, background_density, batch_violati
                                   make_objective, native_of, sigma_for_noise, single_ok, sqdistances)
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
+from genfit.fit.compose import composed_search
 from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
                              chance_inliers, doubt, sibling_bounds)
 from genfit.fit.moves import IntegerMoves
@@ -290,7 +291,9 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
 
     def search(remaining, bounds=None, again=False):
         c = replace(cfg, subsample=RESTART_SUBSAMPLE * cfg.subsample) if again else cfg
-        run = fit_one(problem, remaining, eps, c, rng, pool.grid, bounds=bounds, give_up=auto)
+        run = composed_search(problem, cloud, remaining, eps, c, rng, pool.grid, fit, fit_one) \
+            if idx == 0 and not again and bounds is None else None  # fit.compose.COMPOSE_RULE
+        run = run or fit_one(problem, remaining, eps, c, rng, pool.grid, bounds=bounds, give_up=auto)
         if run.get("unpolished"):
             gave_up.append(idx)
         return run
