@@ -42,12 +42,13 @@ def theta_of(problem, params: dict) -> np.ndarray:
 
 
 def _targets(comp, cloud, eps: float, cfg, fit_fn) -> tuple[np.ndarray, np.ndarray, list] | None:
-    """((m, 3) origins of the active parts of every instance of the component, (3,) the axes its
-    fit measured: _measured, each instance's id, inliers and counts), or None. The component is fitted at the
-    caller's noise level."""
+    """The component's instances, fitted at the caller's noise level: ((m, 3) the origins of
+    their active parts, (3,) the axes the fit measured (_measured), each instance's id, inliers
+    and counts), or None."""
     say = cfg.progress
     sub_cfg = replace(cfg, instances="auto", noise=eps, noise_source="the composite's",
-                      extra={**cfg.extra, "compose": False}, progress=(lambda m: say(f"{comp.name}: {m}")) if say else None)
+                      extra={**cfg.extra, "compose": False},
+                      progress=(lambda m: say(f"{comp.name}: {m}")) if say else None)
     try:
         res = fit_fn(comp.problem, cloud, sub_cfg)
     except GenfitError:
@@ -177,6 +178,7 @@ def composed_search(problem, cloud, points, eps: float, cfg, rng, grid, fit_fn, 
     slo, shi = np.where(held, seed, lo), np.where(held, seed, hi)
     run = fit_one_fn(problem, points, eps, cfg, rng, grid, bounds=(slo, shi))
     run["history"].insert(0, {"stage": "composed", "rule": COMPOSE_RULE, "component": comp.name,
-                              "instances": instances, "targets": int(len(T)), "match": float(en[0]), "match_sigma": float(sigmas[-1]),
+                              "instances": instances, "targets": int(len(T)), "match": float(en[0]),
+                              "match_sigma": float(sigmas[-1]),
                               "held": [n for n, h in zip(problem.spec.names(), held) if h]})
     return run
