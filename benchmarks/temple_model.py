@@ -8,7 +8,11 @@ platform, roof, 1 cm noise, 5% outliers), one fit per run, through its rows (fit
   plain  : base and height set, the composed search switched off (the search over all the
            temple's parameters on the scan, as before): the baseline in the same run, same seeds
 
-at 200k and 1M points (the same scene, sampled anew).
+at 200k and 1M points (the same scene, sampled anew); and
+
+  theseus: the Theseus-like survey at 1M points (examples/temple/generate.py --theseus: seen from
+           an arc only, 3 cm noise, 30% outliers, the east short row missing whole), base and
+           height given, seed 0: the rows found are three, the temple's counts still 11 and 5
 
 Each row: counts (long, short; truth 11, 5), worst plan error (centre, length, width; mm),
 heading error, radius, margin and plinth errors, fit time. Prints a table and writes
@@ -31,7 +35,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent / "examples" / "temple"))
 
 from _common import write_result  # noqa: E402
-from generate import TRUTH, temple_points  # noqa: E402
+from generate import TRUTH, temple_points, theseus_points  # noqa: E402
 
 from genfit.cloud import Cloud  # noqa: E402
 from genfit.compiler.lower import compile_problem  # noqa: E402
@@ -62,6 +66,7 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", default="200000,1000000")
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--theseus", type=int, default=1_000_000, help="points of the Theseus-like case (0: none)")
     a = ap.parse_args(argv)
     given = {"base": [1.5], "height": [8.0]}
     runs = []
@@ -70,6 +75,8 @@ def main(argv=None) -> dict:
         runs += [dict(points=n, case="given", **one(pts, given, s)) for s in range(a.seeds)]
         runs.append(dict(points=n, case="free", **one(pts, {}, 0)))
         runs += [dict(points=n, case="plain", **one(pts, given, s, compose=False)) for s in range(a.seeds)]
+    if a.theseus:
+        runs.append(dict(points=a.theseus, case="theseus", **one(theseus_points(a.theseus), given, 0)))
     print("stdlib:temple on the synthetic temple (truth: long 11, short 5)")
     print(f"{'points':>8} {'case':>6} {'seed':>4} {'long':>4} {'short':>5} {'plan mm':>8} {'heading deg':>11} "
           f"{'radius mm':>9} {'margin mm':>9} {'plinth mm':>9} {'height m':>8} {'objective':>10} {'fit s':>6}")
@@ -77,8 +84,10 @@ def main(argv=None) -> dict:
         print(f"{r['points']:>8} {r['case']:>6} {r['seed']:>4} {r['long']:>4} {r['short']:>5} {r['plan_mm']:>8.2f} "
               f"{r['heading_deg']:>11.5f} {r['radius_mm']:>9.3f} {r['margin_mm']:>9.2f} {r['plinth_mm']:>9.2f} "
               f"{r['height_m']:>8.3f} {r['objective']:>10.0f} {r['fit_s']:>6.1f}")
-    for case in ("given", "free", "plain"):
+    for case in ("given", "free", "plain", "theseus"):
         rs = [r for r in runs if r["case"] == case]
+        if not rs:
+            continue
         print(f"{case}: counts right in {sum(r['counts_ok'] for r in rs)} of {len(rs)} fits, "
               f"median fit {np.median([r['fit_s'] for r in rs]):.1f} s")
     return {"benchmark": "temple_model", "runs": runs}
