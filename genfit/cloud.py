@@ -220,7 +220,8 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
 LOCAL_NOISE_POINTS = 500_000  # above this, neighbourhoods are searched in blocks (estimate_noise)
 
 
-def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000) -> float:
+def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000,
+                   blocks=None) -> float:
     """Noise level (m) from local plane fits: median thickness of k-neighbourhoods, calibrated so a
     plane with Gaussian noise of std s returns s.
 
@@ -228,14 +229,16 @@ def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m:
     LOCAL_NOISE_POINTS, over blocks of 3 x 3 x 3 cells around 100 random cells, m / 100 queries
     from each centre cell: the same full-density neighbourhoods (a query's k nearest within the
     block are its k nearest in the cloud when the k-th lies within one cell side) for a tree of
-    ~15% of the points (the 2M-point temple: 0.3 s in all instead of 0.8 s)."""
+    ~15% of the points (the 2M-point temple: 0.3 s in all instead of 0.8 s). blocks: (rng, m) ->
+    (pool, queries) from cells the caller already has (fit.grid.CellGrid.noise_blocks: the same
+    blocks without sorting the cloud into cells again)."""
     from scipy.spatial import cKDTree
     n = len(points)
     if n < k + 1:
         return 0.0
     pool, q = points, points[rng.choice(n, size=min(m, n), replace=False)]
     if n > LOCAL_NOISE_POINTS:
-        pool, q = _blocks(points, rng, m)
+        pool, q = blocks(rng, m) if blocks is not None else _blocks(points, rng, m)
     tree = cKDTree(pool, balanced_tree=False, compact_nodes=False)  # 2x faster to build, same answers
     _, idx = tree.query(q, k=k)
     nb = pool[idx]

@@ -36,6 +36,28 @@ def test_block_noise_estimate_matches_full_tree(noise, monkeypatch):
     blocks = estimate_noise(pts, np.random.default_rng(0))
     assert abs(full / noise - 1) < 0.3 and abs(blocks / noise - 1) < 0.3
     assert abs(blocks / full - 1) < 0.06
+    from genfit.fit.grid import CellGrid  # the same blocks from the extraction's grid (fit.run.noise_level)
+    cells = estimate_noise(pts, np.random.default_rng(0), blocks=CellGrid(pts).noise_blocks)
+    assert abs(cells / full - 1) < 0.06
+
+
+def test_counting_sort_makes_the_grid_of_the_plain_sort(monkeypatch):
+    """fit.grid.CellGrid sorts the points into cells by counting (boxes up to COUNTING_CELLS
+    cells), else by argsort: the same cells, counts and points, each point once."""
+    import genfit.fit.grid as grid_mod
+    pts = scan_of("stdlib:box", dict(center=[0.0, 0.0, 0.0], size=[3.0, 2.0, 1.0], yaw=[0.3], pitch=[0.1],
+                                     roll=[0.0]), 80000, 0.01, 0.2, 3)
+    a = grid_mod.CellGrid(pts)
+    monkeypatch.setattr(grid_mod, "COUNTING_CELLS", 0)
+    b = grid_mod.CellGrid(pts)
+    assert a.n_cells > 100
+    np.testing.assert_array_equal(a.starts, b.starts)
+    np.testing.assert_array_equal(a.counts, b.counts)
+    np.testing.assert_array_equal(a.centres, b.centres)
+    np.testing.assert_array_equal(np.sort(a.order), np.arange(len(pts)))
+    np.testing.assert_array_equal(a.sorted, pts[a.order])
+    for s, c in zip(a.starts, a.counts):  # the same points in each cell
+        np.testing.assert_array_equal(np.sort(a.order[s:s + c]), np.sort(b.order[s:s + c]))
 
 
 @pytest.mark.parametrize("model,truth,start", [

@@ -21,6 +21,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
 
@@ -31,6 +32,28 @@ BLOCKS_FROM = 8_192    # ... in grids of more cells (~500k points and up). A cul
                        # 0.98-1.17x in two levels (5 runs), 0.99-1.46x testing every cell (7 runs), ~2 ms either way
 POINTS_PER_CELL = 64   # the cell size aims at this many points per occupied cell
 MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would cost more than they save
+
+
+COUNTING_CELLS = 1 << 22  # boxes of up to this many cells are sorted by counting (the counts' array: 32 MB)
+
+
+@njit(cache=True, nogil=True)
+def _bucket(points, keys, first):
+    """(order, points[order]) of the counting sort of keys, first[c] the first place of cell c
+    (the points of a cell in their cloud order)."""
+    n = len(keys)
+    at = first.copy()
+    order = np.empty(n, np.int64)
+    out = np.empty((n, 3))
+    for i in range(n):
+        c = keys[i]
+        p = at[c]
+        at[c] = p + 1
+        order[p] = i
+        out[p, 0] = points[i, 0]
+        out[p, 1] = points[i, 1]
+        out[p, 2] = points[i, 2]
+    return order, out
 
 
 @dataclass
@@ -61,12 +84,20 @@ class CellGrid:
             if given or attempt == 2 or 0.5 < per / POINTS_PER_CELL < 2:
                 break
             h *= float(np.sqrt(POINTS_PER_CELL / per))  # surface scans: points per cell grow as h^2
-        order = np.argsort(keys)  # within a cell the order does not matter
+        total = float(np.prod(dims.astype(float)))
+        if n and total <= COUNTING_CELLS:  # a counting sort: one pass (the 2M temple: 0.05 s, not 0.85)
+            sizes = np.bincount(keys, minlength=int(total))
+            occupied = np.flatnonzero(sizes)
+            first = np.cumsum(sizes) - sizes
+            order, self.sorted = _bucket(self.points, keys, first)
+            starts = first[occupied]
+        else:
+            order = np.argsort(keys)  # within a cell the order does not matter
+            self.sorted = self.points[order]
+            k = keys[order]
+            starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]]) if n else np.zeros(0, int)
         self.h = float(h)
         self.order = order                      # sorted position -> index into the cloud
-        self.sorted = self.points[order]
-        k = keys[order]
-        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]]) if n else np.zeros(0, int)
         self.starts = starts
         self.counts = np.diff(np.r_[starts, n])
         ijk = np.floor((self.sorted[starts] - self.lo) / self.h)
@@ -149,6 +180,26 @@ class CellGrid:
         c = counts[kb]
         cells = order[np.repeat(starts[kb] - np.cumsum(c) + c, c) + np.arange(int(c.sum()))]
         return np.sort(cells[distance(self.centres[cells]) <= cut + self.radius])
+
+    def noise_blocks(self, rng: np.random.Generator, m: int, seeds: int = 100) -> tuple[np.ndarray, np.ndarray]:
+        """(the points of the 3 x 3 x 3 cells around `seeds` random points' cells, m queries from
+        those centre cells): cloud.estimate_noise's blocks from these cells (POINTS_PER_CELL, as
+        there), with every point alive."""
+        n = len(self.sorted)
+        pos = np.sort(rng.choice(n, size=min(seeds, n), replace=False))
+        centre = np.searchsorted(self.starts, pos, side="right") - 1
+        ijk = np.floor((self.centres - self.lo) / self.h).astype(np.int64)
+        dims = ijk.max(axis=0) + 1
+        key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]  # ascending: the cells' order
+        off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        nb = (ijk[centre][:, None, :] + off[None]).reshape(-1, 3)
+        nb = nb[((nb >= 0) & (nb < dims)).all(1)]
+        nk = (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2]
+        at = np.minimum(np.searchsorted(key, nk), len(key) - 1)
+        cells = np.unique(at[key[at] == nk])
+        pool = self.sorted[self.candidates(cells)]
+        cand = self.candidates(np.unique(centre))
+        return pool, self.sorted[rng.choice(cand, size=min(m, len(cand)), replace=False)]
 
     def candidates(self, keep: np.ndarray) -> np.ndarray:
         """Sorted positions of the alive points in the cells `keep` (kept_cells)."""

@@ -251,11 +251,12 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
     return theta
 
 
-def noise_level(points: np.ndarray, cfg: FitConfig, rng) -> tuple[float, str]:
-    """The noise level eps (m) and where it came from: --noise, or estimated from the cloud."""
+def noise_level(points: np.ndarray, cfg: FitConfig, rng, grid: CellGrid | None = None) -> tuple[float, str]:
+    """The noise level eps (m) and where it came from: --noise, or estimated from the cloud (with
+    the neighbourhoods' blocks from `grid`'s cells where there is one)."""
     if cfg.noise is not None:
         return float(cfg.noise), cfg.noise_source or "given (--noise)"
-    eps = estimate_noise(points, rng)
+    eps = estimate_noise(points, rng, blocks=grid.noise_blocks if grid is not None else None)
     if eps > 0:
         return eps, "estimated (median thickness of 16-point neighbourhoods)"
     return (1e-3 * ScanInfo.of(points).diag,
@@ -279,12 +280,12 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         nat.preload()
     lo, hi = problem.spec.bounds()
     early = warm_search(problem, nat, lo, hi, problem.spec.integrality(), cfg.popsize)
-    eps, eps_src = noise_level(points, cfg, rng)
     n_max = 1 if cfg.instances == 1 else (10**6 if cfg.instances == "auto" else int(cfg.instances))
     # the grid pays for itself over an extraction's many passes; one instance makes ~4 (2M points:
     # building it 0.4 s, a plane's fit 1.5 s with it and 1.17 s without, a row's 3.5 s either way)
     pool = Pool(points, cfg.cull and cfg.objective == "robust" and len(points) >= MIN_CULL_POINTS
                 and cfg.instances != 1)
+    eps, eps_src = noise_level(points, cfg, rng, pool.grid)
     early.stop()  # what it has not reached yet, the search traces itself
     instances, runs, stop, planes_out, duplicates, restarts = [], [], None, [], [], []
     auto, gave_up = cfg.instances == "auto", []

@@ -10,7 +10,9 @@ from genfit.fit.origins import active_of
 from genfit.fit.polish import newton
 from genfit.problem import FitProblem
 
-SUPPORT_POINTS = 20000  # part support is judged on at most this many of the near points
+SUPPORT_POINTS = 16384  # part support is judged on at most this many of the near points: one block
+                        # (objective.BLOCKS) exactly; 20,000 had been padded to 32,768 (0.6 s of the
+                        # 2M temple's extraction)
 
 
 def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np.ndarray:

@@ -18,6 +18,7 @@ import numpy as np
 
 from genfit.fit.moves import IntegerMoves
 from genfit.fit.objective import BLOCKS, Objective, block_size, distances, native_of, over_blocks
+from genfit.fit.support import SUPPORT_POINTS
 from genfit.problem import FitProblem
 
 
@@ -51,7 +52,8 @@ def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: f
             sigma = float(np.sqrt(s2))
             yield lambda: _moments(problem.sqdistance)(th, big, w, jb, sigma ** 2, (INLIER * sigma) ** 2)
     if problem.part_frames is not None and any("[" in lab for lab in problem.part_labels):
-        yield lambda: over_blocks(lambda q: problem.part_sqdistance(theta, q).T, big)
+        sup = big[:block_size(SUPPORT_POINTS)]  # the part support of the prune and of doubt (fit.support)
+        yield lambda: over_blocks(lambda q: problem.part_sqdistance(theta, q).T, sup)
 
 
 class WarmUp:
