@@ -21,7 +21,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
 
@@ -37,10 +36,9 @@ MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would co
 COUNTING_CELLS = 1 << 22  # boxes of up to this many cells are sorted by counting (the counts' array: 32 MB)
 
 
-@njit(cache=True, nogil=True)
-def _bucket(points, keys, first):
+def _bucket_py(points, keys, first):
     """(order, points[order]) of the counting sort of keys, first[c] the first place of cell c
-    (the points of a cell in their cloud order)."""
+    (the points of a cell in their cloud order); compiled by numba (_bucket)."""
     n = len(keys)
     at = first.copy()
     order = np.empty(n, np.int64)
@@ -54,6 +52,18 @@ def _bucket(points, keys, first):
         out[p, 1] = points[i, 1]
         out[p, 2] = points[i, 2]
     return order, out
+
+
+@functools.cache
+def _bucket_kernel():
+    """_bucket_py compiled (numba's disk cache), numba imported when a grid is first built: a fit
+    without a grid does not wait for its import (~0.4 s) before the kernels' loading thread."""
+    from numba import njit
+    return njit(cache=True, nogil=True)(_bucket_py)
+
+
+def _bucket(points, keys, first):
+    return _bucket_kernel()(points, keys, first)
 
 
 @dataclass
