@@ -1,9 +1,11 @@
 """The whole-colonnade model `stdlib:temple` (four column_row parts and a platform) and the
 synthetic temple of examples/temple."""
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import fit_points
 
@@ -146,3 +148,38 @@ def test_composed_search_falls_back_when_the_component_finds_nothing():
     row = compile_problem(load_model("stdlib:column_row"), ScanInfo.of(pts))
     assert composed_search(row, cloud, pts, 0.01, FitConfig(), rng, None, nothing, never) is None
     assert asked == ["ColumnRow"]
+
+
+PAIR = """model Pair {
+    doc "two balls of one radius, 1 m apart along x"
+    param c : vec3 in scan.box
+    param r : length in 5 cm .. 1 m
+    part a = Ball(at: c, size: r)
+    part b = Ball(at: c + vec3(1 m, 0 m, 0 m), size: r)
+}
+
+model Ball {
+    doc "a sphere"
+    param at : vec3 in scan.box
+    param size : length in 5 cm .. 1 m
+    part s = sphere(center: at, radius: size)
+}
+"""
+
+
+@pytest.mark.slow
+def test_a_composed_pair_of_balls_from_its_two_balls(tmp_path):
+    """fit.compose beyond the temple: a model of two balls calling a one-ball model; the balls are
+    found first, the pair's centre matched to theirs, its radius searched on the scan (~35 s)."""
+    from conftest import run_cli
+    (tmp_path / "pair.gm").write_text(PAIR)
+    r = run_cli("sample", tmp_path / "pair.gm", "--set", "c=0.2,0.3,0.1", "--set", "r=0.3", "-n", "20000",
+                "--noise", "0.003", "--outliers", "0.2", "--seed", "1", "-o", tmp_path / "pair.ply")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("fit", tmp_path / "pair.gm", tmp_path / "pair.ply", "-o", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "out" / "result.json").read_text())
+    p, h = res["instances"][0]["params"], res["objective"]["history"][0]
+    assert np.allclose(p["c"], [0.2, 0.3, 0.1], atol=1e-3) and abs(p["r"] - 0.3) < 1e-3
+    assert h["stage"] == "composed" and h["component"] == "Ball" and h["targets"] == 2
+    assert h["held"] == ["c[0]", "c[1]", "c[2]"]

@@ -141,7 +141,10 @@ def composed_search(problem, cloud, points, eps: float, cfg, rng, grid, fit_fn, 
     lo, hi = problem.spec.bounds()
     integ = problem.spec.integrality()
     moves = IntegerMoves(problem, lo, hi, integ)
-    comps = comps() if len(moves.cont) else []
+    try:  # a component that does not compile on its own is no component
+        comps = comps() if len(moves.cont) else []
+    except GenfitError:
+        return None
     if len(comps) != 1:
         return None
     comp = comps[0]
