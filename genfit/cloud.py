@@ -295,6 +295,15 @@ def occupied_cells(keys: np.ndarray, dims: np.ndarray) -> int:
     return int(len(np.unique(keys)))
 
 
+def neighbour_keys(ijk: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """Keys (as cell_keys combines them) of the 3 x 3 x 3 cells around each cell ijk (k, 3) that
+    lie inside a box of dims cells (repeats included)."""
+    off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    nb = (ijk[:, None, :] + off[None]).reshape(-1, 3)
+    nb = nb[((nb >= 0) & (nb < dims)).all(1)]
+    return (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2]
+
+
 def _blocks(points: np.ndarray, rng: np.random.Generator, m: int, seeds: int = 100,
             per_cell: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """(the points of 3 x 3 x 3 cells around `seeds` random points' cells, m queries from those
@@ -309,10 +318,7 @@ def _blocks(points: np.ndarray, rng: np.random.Generator, m: int, seeds: int = 1
     keys, dims = cell_keys(points, lo, hi, h)
     centre = keys[rng.choice(n, size=seeds, replace=False)]
     ijk = np.stack([centre // (dims[1] * dims[2]), centre // dims[2] % dims[1], centre % dims[2]], axis=1)
-    off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    nb = (ijk[:, None, :] + off[None]).reshape(-1, 3)
-    nb = nb[((nb >= 0) & (nb < dims)).all(1)]
-    in_block = in_cells(keys, (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2], dims)
+    in_block = in_cells(keys, neighbour_keys(ijk, dims), dims)
     pool = points[in_block]
     cand = np.flatnonzero(in_cells(keys[in_block], centre, dims))
     return pool, pool[rng.choice(cand, size=min(m, len(cand)), replace=False)]

@@ -44,6 +44,7 @@ def _passed(program: ir.Program, spec: ParamSpec, parts: list[ir.Part]) -> dict:
     that value: {callee param: [floats]}."""
     callee = program.models[parts[0].shape.func]
     names = [p.name for p in callee.params]
+    caller = {p.name: p for p in spec.params}
     out: dict = {}
     for i, s in enumerate(parts):
         given = {names[k]: a for k, a in enumerate(s.shape.args) if k < len(names)}
@@ -51,7 +52,7 @@ def _passed(program: ir.Program, spec: ParamSpec, parts: list[ir.Part]) -> dict:
         here = {}
         for name, e in given.items():
             if isinstance(e, ir.Name):
-                p = next((q for q in spec.params if q.name == e.id), None)
+                p = caller.get(e.id)
                 if p is not None and not p.free:
                     v = p.fixed if p.fixed is not None else p.default
                     if v is not None:

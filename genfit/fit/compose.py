@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from genfit.diagnostics import GenfitError
-from genfit.fit.moves import IntegerMoves, frames_many
+from genfit.fit.moves import IntegerMoves, central_steps, descend, frames_many
 from genfit.fit.objective import batch_violation
 from genfit.fit.search import anneal_search
 
@@ -64,12 +64,10 @@ def _targets(comp, cloud, eps: float, cfg, fit_fn) -> tuple[np.ndarray, np.ndarr
 
 def _shifts(origins, theta: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """((len(cols), n_parts, 3) how far each part origin moves as each parameter cols[i] moves
-    by a small step (central differences), (n_parts,) the parts active at theta). origins:
+    (central differences, fit.moves' steps), (n_parts,) the parts active at theta). origins:
     thetas (S, dim) -> ((S, n_parts, 3), (S, n_parts)), as IntegerMoves.origins."""
-    h = 1e-4 * np.maximum(1.0, np.abs(theta[cols]))
-    steps = np.zeros((len(cols), len(theta)))
-    steps[np.arange(len(cols)), cols] = h
-    t, act = origins(np.vstack([theta[None], theta + steps, theta - steps]))
+    rows, _ = central_steps(theta, cols)
+    t, act = origins(np.vstack([theta[None], rows]))
     k = len(cols)
     return np.abs(t[1:k + 1] - t[k + 1:]), act[0]
 
@@ -162,18 +160,8 @@ def composed_search(problem, cloud, points, eps: float, cfg, rng, grid, fit_fn, 
     sigmas = list(np.geomspace(top, min(bottom, top), STAGES)) if top > bottom else [top]
     feasible = (lambda x: np.asarray(viol(x)) <= 0) if viol is not None else None  # noqa: E731
 
-    def improve(theta, s):
-        best, v = theta, match.value(theta, s2=s * s)
-        for _ in range(6):
-            cands = moves.neighbours(best)
-            if not cands:
-                break
-            vals = match.values(np.stack(cands), s2=s * s)
-            i = int(np.argmin(vals))
-            if not vals[i] < v:
-                break
-            best, v = cands[i], float(vals[i])
-        return best, v
+    def improve(theta, s):  # the integer moves on the match (a broken `require` already costs all)
+        return descend(match, moves, theta, None, s * s, lambda c: True)
     pop, en = anneal_search(match, None, lo, hi, integ, sigmas, rng, popsize=cfg.popsize,
                             gens_per_stage=cfg.gens_per_stage, feasible=feasible, improve=improve)
     seed = pop[0]

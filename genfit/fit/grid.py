@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from genfit.cloud import bbox, cell_keys, first_cell_size, occupied_cells
+from genfit.cloud import bbox, cell_keys, first_cell_size, neighbour_keys, occupied_cells
 
 FAR = 1e9              # where a removed point sits in the kernels' copies of the sorted points (m)
 SUPER = 4              # cells per side of the blocks the model is tested against first ...
@@ -201,10 +201,7 @@ class CellGrid:
         ijk = np.floor((self.centres - self.lo) / self.h).astype(np.int64)
         dims = ijk.max(axis=0) + 1
         key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]  # ascending: the cells' order
-        off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
-        nb = (ijk[centre][:, None, :] + off[None]).reshape(-1, 3)
-        nb = nb[((nb >= 0) & (nb < dims)).all(1)]
-        nk = (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2]
+        nk = neighbour_keys(ijk[centre], dims)
         at = np.minimum(np.searchsorted(key, nk), len(key) - 1)
         cells = np.unique(at[key[at] == nk])
         pool = self.sorted[self.candidates(cells)]

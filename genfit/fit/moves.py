@@ -76,7 +76,7 @@ def _bounded_step(J: np.ndarray, r0: np.ndarray, dlo: np.ndarray, dhi: np.ndarra
     return np.clip(lsq_linear(A, b, bounds=(np.minimum(dlo, 0.0), np.maximum(dhi, 0.0)), method="bvls").x, dlo, dhi)
 
 
-def _steps(theta: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def central_steps(theta: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The central differences' rows (theta + steps, then theta - steps) and their steps h."""
     h = 1e-6 * np.maximum(1.0, np.abs(theta[cols]))
     steps = np.zeros((len(cols), len(theta)))
@@ -85,7 +85,7 @@ def _steps(theta: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def _jacobian(t: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """(n_parts, 3, k) from the origins (2 k, n_parts, 3) at _steps' rows."""
+    """(n_parts, 3, k) from the origins (2 k, n_parts, 3) at central_steps' rows."""
     k = len(h)
     return np.moveaxis((t[:k] - t[k:]) / (2 * h[:, None, None]), 0, -1)
 
@@ -179,7 +179,7 @@ class IntegerMoves:
                     live.append((cand, b[keep], t_old[a[keep]], (t_new[b[keep]] - t_old[a[keep]]).ravel()))
         if not live:
             return []
-        rows, hs = zip(*(_steps(cand, cont) for cand, *_ in live))
+        rows, hs = zip(*(central_steps(cand, cont) for cand, *_ in live))
         tj = self.origins(np.vstack(rows))[0]
         k2 = 2 * len(cont)
         xs, predicted = [], []
@@ -233,7 +233,7 @@ class IntegerMoves:
         def jac(u):
             th = cand.copy()
             th[cont] = u
-            rows, h = _steps(th, cont)
+            rows, h = central_steps(th, cont)
             return _jacobian(self.origins(rows)[0], h)[b].reshape(-1, len(cont))
         try:
             # dogbox: 2 evaluations for these (linear) targets; scipy 1.17's trf stopped at 30, 5e-6 short of a bound
@@ -243,6 +243,24 @@ class IntegerMoves:
         out = cand.copy()
         out[cont] = r.x
         return out
+
+
+def descend(obj, moves: IntegerMoves, theta: np.ndarray, points, s2: float, ok, rho: float = 0.0,
+            max_moves: int = 6) -> tuple[np.ndarray, float]:
+    """Greedy neighbour moves (IntegerMoves.neighbours, those ok(candidate) allows) while the
+    best of them lowers obj's value (Objective.value / values, or any object with those calls):
+    (theta, its value)."""
+    v = float(obj.value(theta, points, s2, rho))
+    for _ in range(max_moves):
+        cands = [c for c in moves.neighbours(theta) if ok(c)]
+        if not cands:
+            break
+        vals = obj.values(np.stack(cands), points, s2, rho)
+        i = int(np.argmin(vals))
+        if not vals[i] < v:
+            break
+        theta, v = cands[i], float(vals[i])
+    return theta, v
 
 
 WEAK = 0.1  # an end part with under this share of its siblings' median support is pruned

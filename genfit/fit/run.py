@@ -17,7 +17,7 @@ from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.compose import composed_search
 from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
                              chance_inliers, doubt, sibling_bounds)
-from genfit.fit.moves import IntegerMoves
+from genfit.fit.moves import IntegerMoves, descend
 from genfit.fit.final import final_polish
 from genfit.fit.polish import polish
 from genfit.fit.pool import INLIER_SIGMAS, Pool, dist_fn as _dist
@@ -226,16 +226,7 @@ def _improve_integers(obj, moves: IntegerMoves, theta, points, s2: float, feasib
     (every other real column), then to the real row."""
     def ok(c):
         return feasible is None or bool(feasible(c[None])[0])
-    v = float(obj.value(theta, points, s2, rho))
-    for _ in range(max_moves):
-        cands = [c for c in moves.neighbours(theta) if ok(c)]
-        if not cands:
-            break
-        vals = obj.values(np.stack(cands), points, s2, rho)
-        i = int(np.argmin(vals))
-        if not vals[i] < v:
-            break
-        theta, v = cands[i], float(vals[i])
+    theta, _ = descend(obj, moves, theta, points, s2, ok, rho, max_moves)
     cands = [c for c in moves.harmonics(theta) if ok(c)] if harmonics else []
     if cands:  # the two best as they come, polished, against the candidate polished alike
         raw = obj.values(np.stack(cands), points, s2, rho)
