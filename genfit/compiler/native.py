@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from genfit.compiler import scalarize
 from genfit.compiler.cells import MIN_POINTS, Cells
 from genfit.compiler.evaluate import PartArray
 from genfit.compiler.kernelgen import KINDS, Slot, source
@@ -48,6 +49,11 @@ def enabled() -> bool:
     return os.environ.get("GENFIT_NATIVE", "1") not in ("0", "false", "no")
 
 
+def scalar_enabled() -> bool:
+    """GENFIT_NATIVE_TABLE=0 keeps the part table on XLA (for comparisons)."""
+    return os.environ.get("GENFIT_NATIVE_TABLE", "1") not in ("0", "false", "no")
+
+
 class Native:
     """The robust objective's sums (values, value_and_grad) and the points' distances
     (sqdistances) for one problem.
@@ -55,8 +61,12 @@ class Native:
     table: thetas (S, dim), s2, rho, n -> ((S, L) part table, (S,) the objective's terms of theta
     alone: fit.objective.robust_terms)."""
 
-    def __init__(self, slots: tuple[Slot, ...], table):
+    def __init__(self, slots: tuple[Slot, ...], table, one=None, dim: int = 0):
         self.slots, self._table = slots, table
+        self._one, self._dim = one, dim  # a candidate's row of the table (traceable), for compiler.scalarize
+        self._scalar = None              # (numba table, its consts), or False: the JAX table's
+        self._scalar_lock = threading.Lock()
+        self.table_failed: str | None = None  # why the numba table could not be built
         self._kernels: dict[tuple, object] = {}
         self.failed: str | None = None  # why a kernel could not be built (the fit stays on XLA)
         self._lock = threading.Lock()
@@ -89,15 +99,45 @@ class Native:
         """The robust sums over the cells the parts' boxes cover (kernelgen's `culled`), or None."""
         return None if self.kernel(double) is None else self._kernels[(double, False)].culled
 
+    def scalar_table(self):
+        """(numba table, consts): the table written out as scalar code (compiler.scalarize) and
+        compiled (cached on disk like the kernels), or None where it cannot be (then the JAX
+        table serves: always the same one for a problem, so a seed gives one result)."""
+        with self._scalar_lock:
+            if self._scalar is None:
+                self._scalar = False
+                if self._one is not None and scalar_enabled():
+                    try:
+                        src, consts = scalarize.source(self._one, self._dim, ("s2", "rho", "n"))
+                        fn = _load(src).table
+                        fn(np.zeros((1, self._dim)), 1.0, 0.0, 1.0, consts, np.zeros((1, self.width + 1)))
+                        self._scalar = (fn, consts)
+                    except Exception as e:  # noqa: BLE001  Unsupported, or numba failed: the JAX table
+                        self.table_failed = f"{type(e).__name__}: {e}"
+            return self._scalar or None
+
+    @property
+    def width(self) -> int:
+        """Columns of the part table."""
+        return self.slots[-1].offset + self.slots[-1].width
+
     def table(self, thetas, s2, rho, n) -> tuple[np.ndarray, np.ndarray]:
-        """(part table (S, L), terms of theta alone (S,)) for the rows of thetas, evaluated in
-        batches of one size, BATCH (the last padded with its first row): the polish, the moves and
+        """(part table (S, L), terms of theta alone (S,)) for the rows of thetas: the numba
+        table's (scalar_table) where there is one, ~20x faster than the JAX program's (a
+        column row's 96 candidates: 4 against 65-100 us, and ~1 ms while the search's threads
+        run beside it); else the JAX program's, in batches of one size, BATCH (the last padded with its first row): the polish, the moves and
         the search ask for 1, 2, 5, 13, 96 ... candidates, and each new batch size cost a trace,
         a lowering and a compile (0.2-0.35 s each, ~1.5 s of a fresh process's fit when sizes
         were rounded to powers of two). A batch costs ~0.14 ms here (64 rows 0.135 ms, 128 rows
         0.14-0.24 ms): one call for a search's generation of up to 128 candidates (a row's 90,
         a flight's 120), where batches of 64 took two, and the table and the terms come back as
         one array (a conversion from JAX each, ~30 us)."""
+        sc = self.scalar_table()
+        if sc is not None:
+            th = np.ascontiguousarray(thetas, np.float64)
+            out = np.empty((len(th), self.width + 1))
+            sc[0](th, float(s2), float(rho), float(n), sc[1], out)
+            return out[:, :-1], out[:, -1]
         S = len(thetas)
         m = BATCH * max(1, -(-S // BATCH))
         if m > S:
@@ -112,6 +152,7 @@ class Native:
         numba's import and the cached machine code take ~0.8 s of a fresh process. The calls
         that need a kernel wait for it. Not a daemon: interpreter exit waits for a compile."""
         def load():
+            self.scalar_table()
             for double, dist in ((False, False), (True, False), (True, True)):
                 kern = self.kernel(double, dist)
                 if kern is not None:  # numba loads the machine code at a signature's first call
@@ -125,7 +166,7 @@ class Native:
         types the fit passes: numba loads a cached signature's machine code on its first call,
         ~0.65 s each of a fresh process's first search when that came there."""
         ft = np.float64 if double else np.float32
-        width = self.slots[-1].offset + self.slots[-1].width
+        width = self.width
         tab, pts, out = np.zeros((1, width), ft), np.zeros(1, ft), np.zeros(1)
         if dist:
             self.kernel(True, True)(tab, 0, 1, pts, pts, pts, 0, 0, 1.0, out)
@@ -310,9 +351,12 @@ def build(fast_parts, terms, origin, dim: int) -> Native | None:
     if not structure:
         return None
 
-    def table(thetas, s2, rho, n):  # the part table with the terms of theta alone as its last column
-        return jax.vmap(lambda theta: jnp.concatenate([row(theta), jnp.reshape(terms(theta, s2, rho, n), (1,))]))(thetas)
-    return Native(structure, jax.jit(table))
+    def one(theta, s2, rho, n):  # a candidate's row of the table, the terms of theta alone last
+        return jnp.concatenate([row(theta), jnp.reshape(terms(theta, s2, rho, n), (1,))])
+
+    def table(thetas, s2, rho, n):
+        return jax.vmap(lambda theta: one(theta, s2, rho, n))(thetas)
+    return Native(structure, jax.jit(table), one, dim)
 
 
 class _Unsupported(Exception):
