@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import scan_of
 
-from genfit.compiler import native
+from genfit.compiler import native, part_table
 from genfit.compiler.lower import compile_problem
 from genfit.fit.objective import make_objective, native_of, sqdistances
 from genfit.jaxcfg import jax, jnp
@@ -126,7 +126,7 @@ def test_models_with_other_parts_stay_on_xla(monkeypatch):
     pb = compile_problem(load_model("stdlib:ridge"), ScanInfo((-5, -5, 0), (5, 5, 3)))
     assert native_of(pb) is None
     monkeypatch.setenv("GENFIT_NATIVE", "0")
-    assert native.build(lambda t: [], None, (0, 0, 0), 1) is None
+    assert part_table.build(lambda t: [], None, (0, 0, 0), 1) is None
 
 
 def test_kernels_are_cached_by_structure(tmp_path, monkeypatch):

@@ -6,8 +6,9 @@ A DE generation scores ~100 candidates on the search's subsample. On XLA CPU tha
 vmapped chunks (fit.objective.chunked_map) whose every operation materialises an array; here one
 loop per candidate runs over the points with every part's distance, the minimum and the robust
 sum fused in registers. The parts' frames and parameters come from the compiler's own evaluation
-(JAX, vmapped over the candidates: a small table, one row per candidate), so the model language
-is not re-implemented: only the primitives' distances are (compiler.sdf's, as scalar code).
+(compiler.part_table: a small table, one row per candidate, the JAX row written out as numba
+code by compiler.scalarize), so the model language is not re-implemented: only the primitives'
+distances are (compiler.sdf's, as scalar code).
 
 The source goes to $GENFIT_CACHE_DIR/native (default ~/.cache/genfit/native) under a hash of
 itself (the structure and the generator's version), and numba caches its machine code beside
@@ -30,16 +31,9 @@ import numpy as np
 
 from genfit.compiler import scalarize
 from genfit.compiler.cells import MIN_POINTS, Cells
-from genfit.compiler.evaluate import PartArray
-from genfit.compiler.kernelgen import KINDS, Slot, source
-from genfit.compiler.kinds import LAYOUT
+from genfit.compiler.kernelgen import Slot, source
 from genfit.compiler.shares import THREADS, run_shares, split
-from genfit.jaxcfg import jax, jnp
 
-_REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, from its packed parameters
-    "disc": lambda p: p[0], "cylinder": lambda p: p[0], "cone": lambda p: jnp.maximum(p[0], p[1]),
-    "sphere": lambda p: p[0], "torus": lambda p: p[0] + p[1],
-}
 CUT_SIGMAS = {False: 4.001, True: 8.001}  # the culled sums' distance: beyond it (float32: 4 sigma,
                                           # float64: 8) a point's term is exactly 1
 BATCH = 128  # rows of the part table per call of its jitted program (one shape: one trace per problem)
@@ -309,74 +303,6 @@ class Native:
             return None
         k = len(theta)
         return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
-
-
-def build(fast_parts, terms, origin, dim: int) -> Native | None:
-    """The Native of a problem, or None where its parts are not all native kinds.
-    fast_parts: theta -> the evaluator's parts with translational loops as PartArrays (traceable);
-    terms: theta, s2, rho, n -> the objective's terms of theta alone (traceable); origin: the
-    points' origin in the cloud's frame."""
-    if not enabled() or importlib.util.find_spec("numba") is None:
-        return None
-    slots: list[Slot] = []
-
-    def row(theta):
-        parts = fast_parts(theta)
-        slots.clear()
-        cols, off = [], 0
-        for q in parts:
-            kind = q.kind
-            if kind not in KINDS:
-                raise _Unsupported(kind)
-            arr = isinstance(q, PartArray)
-            s = Slot(kind, arr, q.mask is True, off)
-            slots.append(s)
-            off += s.width
-            cols += [jnp.reshape(jnp.asarray(q.R, float), (9,)),
-                     jnp.reshape(jnp.asarray(q.t0 if arr else q.t, float) - origin, (3,))]
-            if arr:
-                dt = jnp.asarray(q.dt, float)
-                cols += [dt, jnp.reshape(jnp.asarray(q.start, float), (1,)),
-                         jnp.reshape(jnp.asarray(q.stop, float), (1,)), jnp.reshape(_nearest_only(q), (1,))]
-            cols += [jnp.reshape(jnp.asarray(q.p, float), (len(LAYOUT[kind]),)),
-                     jnp.reshape(jnp.asarray(1.0 if q.mask is True else q.mask, float), (1,))]
-        return jnp.concatenate(cols) if cols else jnp.zeros(0)
-
-    origin = jnp.asarray(np.asarray(origin, float))
-    try:
-        jax.eval_shape(row, jax.ShapeDtypeStruct((dim,), jnp.float64))
-    except _Unsupported:
-        return None
-    structure = tuple(slots)
-    if not structure:
-        return None
-
-    def one(theta, s2, rho, n):  # a candidate's row of the table, the terms of theta alone last
-        return jnp.concatenate([row(theta), jnp.reshape(terms(theta, s2, rho, n), (1,))])
-
-    def table(thetas, s2, rho, n):
-        return jax.vmap(lambda theta: one(theta, s2, rho, n))(thetas)
-    return Native(structure, jax.jit(table), one, dim)
-
-
-class _Unsupported(Exception):
-    pass
-
-
-def _nearest_only(q: PartArray):
-    """1 where the nearest instance alone gives the row's distance: a surface of revolution whose
-    axis is perpendicular to the row (a sphere: any) and whose radius is at most half the
-    spacing; else the kernel also evaluates both neighbours."""
-    if q.kind not in _REVOLVED_EXTENT:
-        return jnp.asarray(0.0)
-    dt = jnp.asarray(q.dt, float)
-    spacing = jnp.sqrt(jnp.sum(dt * dt))
-    ext = _REVOLVED_EXTENT[q.kind](jnp.asarray(q.p, float))
-    ok = ext <= spacing / 2
-    if q.kind != "sphere":
-        axis = jnp.asarray(q.R, float)[:, 2]
-        ok = jnp.logical_and(ok, jnp.abs(jnp.dot(axis, dt)) <= 1e-6 * spacing)
-    return jnp.where(ok, 1.0, 0.0)
 
 
 def _cache_dir() -> Path | None:
