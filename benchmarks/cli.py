@@ -5,7 +5,9 @@ and the STEP export included):
           <= 10 s) and peak RSS
   temple: the 2M-point synthetic temple (examples/temple), `stdlib:column_row --set base=1.5
           --set height=8 --instances auto`, 1 run: wall time, the fit's own time, rows found and
-          peak RSS (target <= 1.5 GB for a 2M-point fit)
+          peak RSS (target <= 1.5 GB for a 2M-point fit); then the same fit with the native part
+          table on XLA (GENFIT_NATIVE_TABLE=0, the table before session 20), the two in turn
+          --temple-runs times (default 1): this machine's speed drifts 1.5x within an hour
 
 Peak RSS is each child's (wait4's ru_maxrss). Prints a table and writes benchmarks/results/cli.json.
 
@@ -33,10 +35,11 @@ ROW = ["--set", "count=11", "--set", "first=-12.5,-7.5", "--set", "last=12.5,-7.
        "--set", "base=0", "--set", "height=8"]
 
 
-def _run(args: list[str]) -> tuple[float, float]:
+def _run(args: list[str], env: dict | None = None) -> tuple[float, float]:
     """(wall s, peak RSS MB) of one child process; raises if it fails."""
     t = time.perf_counter()
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env=None if env is None else {**os.environ, **env})
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t
     err = proc.stderr.read().decode(errors="replace")
@@ -50,6 +53,7 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--points", type=int, default=2_000_000)
+    ap.add_argument("--temple-runs", type=int, default=1)
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         row = Path(tmp) / "row.ply"
@@ -60,20 +64,33 @@ def main(argv=None) -> dict:
         cloud = Path(tmp) / "temple.ply"
         subprocess.run([sys.executable, str(ROOT / "examples" / "temple" / "generate.py"), "-n", str(a.points),
                         "-o", str(cloud)], check=True, stdout=subprocess.DEVNULL)
-        wall, rss = _run([GENFIT, "fit", "stdlib:column_row", str(cloud), "--set", "base=1.5", "--set", "height=8",
-                          "--instances", "auto", "-o", f"{tmp}/temple"])
-        res = json.loads((Path(tmp) / "temple" / "result.json").read_text())
+        temple = [GENFIT, "fit", "stdlib:column_row", str(cloud), "--set", "base=1.5", "--set", "height=8",
+                  "--instances", "auto", "-o"]
+        runs = {"scalar": [], "xla": []}
+        for i in range(a.temple_runs):  # in turn
+            runs["scalar"].append(_run(temple + [f"{tmp}/temple{i}"]))
+            runs["xla"].append(_run(temple + [f"{tmp}/xla{i}"], {"GENFIT_NATIVE_TABLE": "0"}))
+        wall, rss = min(runs["scalar"])
+        res = json.loads((Path(tmp) / "temple0" / "result.json").read_text())
+        xla = json.loads((Path(tmp) / "xla0" / "result.json").read_text())
     walls = sorted(w for w, _ in demo)
     out = {"benchmark": "cli",
            "demo": {"runs_s": [w for w, _ in demo], "median_s": walls[len(walls) // 2],
                     "peak_rss_mb": max(r for _, r in demo)},
            "temple": {"points": a.points, "wall_s": wall, "fit_s": res["timing"]["total_s"], "peak_rss_mb": rss,
-                      "rows": [i["params"]["count"] for i in res["instances"]]}}
+                      "rows": [i["params"]["count"] for i in res["instances"]],
+                      "runs_s": [w for w, _ in runs["scalar"]]},
+           "temple_xla_table": {"runs_s": [w for w, _ in runs["xla"]], "wall_s": min(runs["xla"])[0],
+                                "fit_s": xla["timing"]["total_s"],
+                                "rows": [i["params"]["count"] for i in xla["instances"]]}}
     d, t = out["demo"], out["temple"]
     print(f"demo fit (200k points), {a.runs} fresh processes: median {d['median_s']:.1f} s "
           f"({walls[0]:.1f}-{walls[-1]:.1f} s; target <= 10 s), peak RSS {d['peak_rss_mb']:.0f} MB")
     print(f"temple {a.points} points, --instances auto: wall {t['wall_s']:.1f} s, fit {t['fit_s']:.1f} s, "
           f"rows {t['rows']}, peak RSS {t['peak_rss_mb']:.0f} MB (target <= 1500 MB)")
+    x = out["temple_xla_table"]
+    print(f"  the same with the part table on XLA (GENFIT_NATIVE_TABLE=0), in turn: wall {x['wall_s']:.1f} s, "
+          f"fit {x['fit_s']:.1f} s, rows {x['rows']}: ratio {t['wall_s'] / x['wall_s']:.2f}")
     return out
 
 

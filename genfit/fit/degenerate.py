@@ -67,7 +67,7 @@ def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, round
     than DECIDE_POINTS is judged on a uniform subsample (every count in the rule scales alike);
     the band of an accepted plane then covers every point."""
     if len(points) > DECIDE_POINTS:
-        pick = np.sort(np.random.default_rng(0).choice(len(points), DECIDE_POINTS, replace=False))
+        pick = np.sort(np.random.default_rng(0).choice(len(points), DECIDE_POINTS, replace=False, shuffle=False))
         piece = plane_piece(points[pick], inliers[pick], threshold, rounds)
         if piece is None:
             return None

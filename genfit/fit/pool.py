@@ -73,9 +73,10 @@ class Pool:
     @property
     def points(self) -> np.ndarray:
         """The points not yet explained (a copy of those alive, made when first asked for after a
-        removal: 0.1-0.2 s at 2M points)."""
+        removal: 2M points 0.03 s by np.compress, where a boolean index of the (n, 3) rows took
+        0.09-0.19 s)."""
         if self._points is None:
-            self._points = self.all[self.alive]
+            self._points = np.compress(self.alive, self.all, axis=0)
         return self._points
 
     def take_out(self, mask: np.ndarray) -> None:

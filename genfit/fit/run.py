@@ -33,9 +33,10 @@ HARMONIC_TRIES = 3   # of those, the best this many (unpolished) are polished
 MAX_DUPLICATES = 3   # duplicates tolerated before the extraction stops
 RESTART_SUBSAMPLE = 2  # a search again sees this many times the subsample (a short row in the Theseus-like temple:
                        # 2.7% of the points left, ~270 of 10,000 at the first search's)
-GIVE_UP_RULE = ("--instances auto: a search none of whose best distinct members explains more points of its "
-                "subsample than c + 5 sqrt(c), c what chance would put within 2.5 of its last sigma, is not "
-                "polished; its best is judged as it is (a real object's candidate holds several times c already)")
+GIVE_UP_RULE = ("--instances auto: a search none of whose best distinct members explains at least 2 c + 5 sqrt(c) "
+                "points of its subsample (the rule an instance is kept by), c what chance would put within 2.5 of "
+                "its last sigma, is not polished; its best is judged as it is (a real object's candidate holds "
+                "several times c already)")
 
 @dataclass
 class FitConfig:
@@ -202,17 +203,17 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
 
 
 def _found_nothing(problem: FitProblem, cands: list[np.ndarray], sub: np.ndarray, sigma: float) -> bool:
-    """Whether none of the search's distinct best members explains more points of its subsample
-    than chance would put there (c, fit.auto.chance_inliers) and 5 Poisson deviations, c + 5
-    sqrt(c), within INLIER_SIGMAS of the search's own last sigma, where a rough candidate on a
-    real object already holds its points. On the 2M temple a real row's hold 10-12 c (3 columns:
-    239 points of 10,000 against c = 20), the last searches' 1.4-1.6 c (85 against 61, 39
-    against 25)."""
+    """Whether none of the search's distinct best members explains as many points of its
+    subsample as --instances auto keeps an instance for (fit.auto.auto_rejects: 2 c + 5 sqrt(c),
+    c what chance would put there, fit.auto.chance_inliers) within INLIER_SIGMAS of the search's
+    own last sigma, where a rough candidate on a real object already holds its points. On the 2M
+    temple a real row's hold 9-13 c (3 columns: 235-255 points of 10,000 against c = 20), the
+    last searches' 1.7-1.8 c (69 against 38: above c + 5 sqrt(c), the bar before session 20,
+    by one point, and its polish cost 0.7 s)."""
     thr = INLIER_SIGMAS * sigma
     for theta in cands:
         n_in = int(np.count_nonzero(sqdistances(problem, theta, sub) < thr * thr))
-        c = chance_inliers(problem, theta, sub, thr)
-        if n_in >= c + 5 * math.sqrt(c):
+        if not auto_rejects(n_in, chance_inliers(problem, theta, sub, thr), 0.0)[0]:
             return False
     return bool(cands)
 
