@@ -48,9 +48,18 @@ def has_curved_parts(parts: list[dict]) -> bool:
 
 
 def _lsq_plane(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(centroid, unit normal) of the least-squares plane: the scatter matrix's eigenvector of the
+    smallest eigenvalue (the last right singular vector of the centred points; 3 x 3 where an SVD
+    of 55k points took 7 ms)."""
     c = x.mean(0)
-    _, _, vt = np.linalg.svd(x - c, full_matrices=False)
-    return c, vt[2]
+    d = x - c
+    _, v = np.linalg.eigh(d.T @ d)
+    return c, v[:, 0]
+
+
+def _dist(points: np.ndarray, c: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """|(p - c) . n| for every point, as one product (no (n, 3) temporary)."""
+    return np.abs(points @ n - float(c @ n))
 
 
 def _mad(r: np.ndarray) -> float:
@@ -68,10 +77,10 @@ def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, round
     the band of an accepted plane then covers every point."""
     if len(points) > DECIDE_POINTS:
         pick = np.sort(np.random.default_rng(0).choice(len(points), DECIDE_POINTS, replace=False, shuffle=False))
-        piece = plane_piece(points[pick], inliers[pick], threshold, rounds)
+        piece = plane_piece(np.take(points, pick, axis=0), inliers[pick], threshold, rounds)
         if piece is None:
             return None
-        band = np.abs((points - piece.point) @ piece.normal) < piece.tolerance
+        band = _dist(points, piece.point, piece.normal) < piece.tolerance
         return PlanePiece(piece.point, piece.normal, piece.tolerance, band, piece.share)
     x = points[inliers]
     if len(x) < 10:
@@ -79,18 +88,18 @@ def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, round
     keep = np.ones(len(x), bool)
     for _ in range(5):  # trimmed least squares: a strip of table plus a few stray mug points
         c, n = _lsq_plane(x[keep])
-        r = np.abs((x - c) @ n)
+        r = _dist(x, c, n)
         keep = r < 3 * max(_mad(r[keep]), 1e-12)
         if keep.sum() < 3:
             return None
     tol = tol0 = max(3 * _mad(r[keep]), threshold)
     for k in range(rounds):  # extend over the cloud; the tolerance follows the plane's own scatter,
-        h = np.abs((points - c) @ n)  # up to twice the scatter seen on the instance's own inliers
+        h = _dist(points, c, n)  # up to twice the scatter seen on the instance's own inliers
         if k:
-            c, n = _lsq_plane(points[h < tol])
-            h = np.abs((points - c) @ n)
+            c, n = _lsq_plane(np.compress(h < tol, points, axis=0))
+            h = _dist(points, c, n)
         tol = min(max(3 * _mad(h[h < 3 * tol]), threshold), 2 * tol0)
-    band = np.abs((points - c) @ n) < tol
+    band = _dist(points, c, n) < tol
     share = float(band[inliers].mean())
     vol = box_volume(points)  # a slab of clutter is no plane: the band must beat what chance puts in it
     chance = len(points) / vol * 2 * tol * vol ** (2 / 3)

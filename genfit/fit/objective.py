@@ -253,10 +253,11 @@ def single_ok(points: np.ndarray, sigma: float) -> bool:
     return bool(len(points)) and float(np.abs(points).max()) * 2.0 ** -24 < 1e-3 * sigma
 
 
-def box_volume(points: np.ndarray) -> float:
+def box_volume(points: np.ndarray, box=None) -> float:
     """Volume of the points' box (m^3), each side at least 1% of the diagonal, so a flat scan
-    still has a volume."""
-    lo, hi = bbox(points)
+    still has a volume. box: (lo, hi) of the points, where the caller has it (a pass over 2M
+    points costs ~20 ms)."""
+    lo, hi = bbox(points) if box is None else (np.asarray(box[0], float), np.asarray(box[1], float))
     ext = hi - lo
     ext = np.maximum(ext, 0.01 * float(np.linalg.norm(ext)) + 1e-12)
     return float(np.prod(ext))

@@ -94,11 +94,12 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     slo, shi = bounds if bounds is not None else (lo, hi)
     integ = problem.spec.integrality()
     sigma_f = sigma_for_noise(eps)
-    diag = ScanInfo.of(points).diag
+    info = ScanInfo.of(points)
+    diag = info.diag
     sigma0 = max(cfg.sigma0 * diag, 4 * sigma_f)
     sched = _schedule(sigma0, sigma_f)
     sub = points if len(points) <= cfg.subsample else points[rng.choice(len(points), cfg.subsample, replace=False)]
-    vol = box_volume(points)  # background densities below: n / vol (one pass over the points)
+    vol = box_volume(points, (info.lo, info.hi))  # background densities below: n / vol
     rho_sub = len(sub) / vol
     t0 = time.perf_counter()
     if problem.spec.dim == 0:
