@@ -204,8 +204,12 @@ def test_exclude_bad_result_is_a_clear_error(tmp_path, good_ply):
 
 
 def test_kernel_cache_and_no_cache(tmp_path, good_ply, monkeypatch):
+    """The CLI's --no-cache and $GENFIT_CACHE_DIR, on the XLA cache: the native kernels' cache
+    and GENFIT_NO_CACHE are tests/test_native.py's (compiling them into an empty cache twice
+    took ~35 s of this test)."""
     env_dir = tmp_path / "cache"
     monkeypatch.setenv("GENFIT_CACHE_DIR", str(env_dir))
+    monkeypatch.setenv("GENFIT_NATIVE", "0")
     r = run_cli("--no-cache", "fit", "stdlib:sphere", good_ply[0], "-o", tmp_path / "a", "--no-step")
     assert r.returncode == 0, r.stderr
     assert not env_dir.exists() or not any(env_dir.iterdir())
