@@ -129,3 +129,14 @@ def test_a_table_that_cannot_be_written_out_stays_on_xla(monkeypatch):
     ref_tab, ref_extra = _jax_table(nat, th, 1e-4, 0.0, 100.0)
     np.testing.assert_array_equal(tab, ref_tab)
     np.testing.assert_array_equal(extra, ref_extra)
+
+
+def test_a_remainder_alone_brings_the_division_it_calls():
+    from genfit.compiler.scalar_code import helpers_for
+    names = [h.split("def ")[1].split("(")[0] for h in helpers_for("v1 = _irem(t0, k2)")]
+    assert names == ["_idiv", "_irem"]
+    tab, consts = _compiled(lambda x, s: jnp.stack([jax.lax.rem(x[0].astype(jnp.int64), jnp.int64(-3)).astype(float)]),
+                            1)
+    out = np.empty((3, 1))
+    tab(np.array([[7.0], [-7.0], [2.0]]), 0.0, consts, out)
+    assert out[:, 0].tolist() == [1.0, -1.0, 2.0]

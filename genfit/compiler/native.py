@@ -119,7 +119,8 @@ class Native:
         """(part table (S, L), terms of theta alone (S,)) for the rows of thetas: the numba
         table's (scalar_table) where there is one, ~20x faster than the JAX program's (a
         column row's 96 candidates: 4 against 65-100 us, and ~1 ms while the search's threads
-        run beside it); else the JAX program's, in batches of one size, BATCH (the last padded with its first row): the polish, the moves and
+        run beside it); else the JAX program's, in batches of one size, BATCH (the last padded
+        with its first row): the polish, the moves and
         the search ask for 1, 2, 5, 13, 96 ... candidates, and each new batch size cost a trace,
         a lowering and a compile (0.2-0.35 s each, ~1.5 s of a fresh process's fit when sizes
         were rounded to powers of two). A batch costs ~0.14 ms here (64 rows 0.135 ms, 128 rows

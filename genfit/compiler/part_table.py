@@ -20,6 +20,7 @@ _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, fro
     "sphere": lambda p: p[0], "torus": lambda p: p[0] + p[1],
 }
 
+
 def build(fast_parts, terms, origin, dim: int) -> Native | None:
     """The Native of a problem, or None where its parts are not all native kinds.
     fast_parts: theta -> the evaluator's parts with translational loops as PartArrays (traceable);

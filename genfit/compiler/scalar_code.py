@@ -43,7 +43,10 @@ BINARY = {
     "or": "({0} | {1})", "xor": "({0} ^ {1})", "nextafter": "np.nextafter({0}, {1})",
 }
 CALLS = {"jit", "pjit", "closed_call", "core_call", "remat", "checkpoint", "custom_jvp_call",
-          "custom_vjp_call", "custom_vjp_call_jaxpr"}
+         "custom_vjp_call", "custom_vjp_call_jaxpr"}
+MIN_MAX = {  # (float: XLA's NaN-propagating helpers, integer or bool: Python's)
+    "max": ("_fmax({0}, {1})", "max({0}, {1})"), "min": ("_fmin({0}, {1})", "min({0}, {1})"),
+}
 
 HELPERS = '''@njit(cache=True, nogil=True, error_model='numpy')
 def _fmax(a, b):  # XLA's max: NaN when either is
@@ -79,14 +82,14 @@ def _irem(a, b):
 '''
 
 
-HELPER_CALLS = re.compile(r"def (_\w+)\(")
-_BARE = re.compile(r"-?[\w.\[\], ]+")  # a name, literal or element: no statement of its own
+_HELPER_NAME = re.compile(r"def (_\w+)\(")
+_BARE = re.compile(r"-?[\w.]+")  # a name or a literal: no statement of its own
 _NAME = re.compile(r"\bv\d+\b")
 
 
 class Writer:
     def __init__(self):
-        self.lines: list[str] = []
+        self.lines: list[tuple[str, str]] = []  # (local, expression)
         self.consts: list[float] = []
         self._index: dict = {}
         self._seen: dict[str, str] = {}
@@ -186,7 +189,7 @@ def reduce(w: Writer, v: Val, axes, op: str, kind: str) -> Val:
         acc = terms[0]
         for t in terms[1:]:
             acc = w.let(op.format(acc, t))
-        out[idx] = acc if len(terms) > 1 else w.let(acc)
+        out[idx] = acc
     return Val(out, kind)
 
 
@@ -232,3 +235,23 @@ def pad(names: np.ndarray, fill: str, config) -> np.ndarray:
         idx[ax] = slice(-min(lo, 0), grown.shape[ax] + min(hi, 0))
         out = grown[tuple(idx)]
     return out
+
+
+def helpers_for(body: str) -> list[str]:
+    """The HELPERS definitions `body` calls, with those they call in turn (_irem calls _idiv)."""
+    defs = {_HELPER_NAME.search(h).group(1): h for h in HELPERS.split("\n\n\n")}
+    need, text = set(), body
+    while True:
+        more = {f for f in defs if f not in need and f"{f}(" in text}
+        if not more:
+            return [h for f, h in defs.items() if f in need]
+        need |= more
+        text = "\n".join(defs[f] for f in more)
+
+
+def choose(n: int) -> str:
+    """The template of select_n over n cases: {0} the index, {1}..{n} the cases."""
+    tmpl = "{%d}" % n
+    for i in range(n - 2, -1, -1):
+        tmpl = "({%d} if {0} == %d else %s)" % (i + 1, i, tmpl)
+    return tmpl

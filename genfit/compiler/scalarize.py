@@ -17,7 +17,7 @@ the jaxpr's constants (the cloud's origin, the model's fixed values) are read fr
 one local per distinct value, not written into the source, so the source, and numba's cached
 machine code, depend on the model's structure alone (and on which of its values are equal).
 
-`source(fn, dim, n_scalars)` traces fn(theta (dim,), *scalars) -> a 1-d float64 array and
+`source(fn, dim, scalars)` traces fn(theta (dim,), *scalars) -> a 1-d float64 array and
 returns (source, consts) or raises Unsupported: a primitive not written out here (loops,
 gathers, sorts...), another float width, or more than MAX_STATEMENTS statements.
 """
@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from genfit.compiler.scalar_code import (BINARY, CALLS, HELPER_CALLS, HELPERS, UNARY, Unsupported, Val, Writer,
-                                         dot_general, elementwise, integer_pow, kind_of, literal, pad, reduce)
+from genfit.compiler.scalar_code import (BINARY, CALLS, MIN_MAX, UNARY, Unsupported, Val, Writer, choose,
+                                         dot_general, elementwise, helpers_for, integer_pow, kind_of, literal, pad,
+                                         reduce)
 from genfit.jaxcfg import jax
+from jax.extend import core
 
 
 def _eqn(w: Writer, e, args: list[Val]) -> list[Val]:
@@ -88,6 +90,8 @@ def _eqn(w: Writer, e, args: list[Val]) -> list[Val]:
     if name == "not":
         return [elementwise(w, "(not {0})" if a0.kind == "b" else "(~{0})", [a0], shape, kind)]
     if name == "integer_pow":
+        if kind != "f":
+            raise Unsupported("integer_pow on integers")
         out = np.empty(shape, dtype=object)
         src = np.broadcast_to(a0.names, shape)
         for idx in np.ndindex(*shape):
@@ -96,10 +100,8 @@ def _eqn(w: Writer, e, args: list[Val]) -> list[Val]:
     if name == "round":
         tmpl = "np.rint({0})" if int(p["rounding_method"]) == 1 else "_round_away({0})"
         return [elementwise(w, tmpl, [a0], shape, kind)]
-    if name in ("max", "min"):
-        tmpl = ("_fmax({0}, {1})" if name == "max" else "_fmin({0}, {1})") if kind == "f" else \
-            ("max({0}, {1})" if name == "max" else "min({0}, {1})")
-        return [elementwise(w, tmpl, args, shape, kind)]
+    if name in MIN_MAX:
+        return [elementwise(w, MIN_MAX[name][kind != "f"], args, shape, kind)]
     if name == "div":
         return [elementwise(w, "({0} / {1})" if kind == "f" else "_idiv({0}, {1})", args, shape, kind)]
     if name == "rem":
@@ -114,10 +116,7 @@ def _eqn(w: Writer, e, args: list[Val]) -> list[Val]:
             if len(cases) != 2:
                 raise Unsupported("select_n of a bool over more than two cases")
             return [elementwise(w, "({2} if {0} else {1})", [pred] + cases, shape, kind)]
-        tmpl = "{%d}" % len(cases)
-        for i in range(len(cases) - 2, -1, -1):
-            tmpl = "({%d} if {0} == %d else %s)" % (i + 1, i, tmpl)
-        return [elementwise(w, tmpl, [pred] + cases, shape, kind)]
+        return [elementwise(w, choose(len(cases)), [pred] + cases, shape, kind)]
     if name == "clamp":
         lo_, x, hi_ = args
         f = kind == "f"
@@ -128,9 +127,7 @@ def _eqn(w: Writer, e, args: list[Val]) -> list[Val]:
     if name == "reduce_prod":
         return [reduce(w, a0, p["axes"], "({0} * {1})", kind)]
     if name in ("reduce_max", "reduce_min"):
-        op = ("_fmax({0}, {1})" if name == "reduce_max" else "_fmin({0}, {1})") if kind == "f" else \
-            ("max({0}, {1})" if name == "reduce_max" else "min({0}, {1})")
-        return [reduce(w, a0, p["axes"], op, kind)]
+        return [reduce(w, a0, p["axes"], MIN_MAX[name[7:]][kind != "f"], kind)]
     if name in ("reduce_and", "reduce_or"):
         return [reduce(w, a0, p["axes"], "({0} & {1})" if name == "reduce_and" else "({0} | {1})", kind)]
     if name == "dot_general":
@@ -145,19 +142,13 @@ def _eqn(w: Writer, e, args: list[Val]) -> list[Val]:
         for k, o in enumerate(outs):
             per = [b[k] for b in branches]
             sh, kd = tuple(o.aval.shape), kind_of(o.aval.dtype)
-            if index.kind == "b" and len(per) == 2:
-                res.append(elementwise(w, "({2} if {0} else {1})", [index] + per, sh, kd))
-                continue
-            tmpl = "{%d}" % len(per)
-            for i in range(len(per) - 2, -1, -1):
-                tmpl = "({%d} if {0} == %d else %s)" % (i + 1, i, tmpl)
+            tmpl = "({2} if {0} else {1})" if index.kind == "b" and len(per) == 2 else choose(len(per))
             res.append(elementwise(w, tmpl, [index] + per, sh, kd))
         return res
     raise Unsupported(f"primitive {name}")
 
 
 def _walk(w: Writer, jaxpr, args: list[Val]) -> list[Val]:
-    from jax.extend import core
     env: dict = {}
 
     def read(v):
@@ -196,9 +187,7 @@ def source(fn, dim: int, scalars: tuple[str, ...], name: str = "table") -> tuple
         out = elementwise(w, "float({0})", [out], out.names.shape, "f")
     loop = [f"t{i} = th[r, {i}]" for i in range(dim)] + w.live(out.names.reshape(-1)) + \
         [f"out[r, {i}] = {n}" for i, n in enumerate(out.names)]
-    body = "\n".join(loop)
-    helpers = [h for h in HELPERS.split("\n\n\n") if any(f"{f}(" in body for f in HELPER_CALLS.findall(h))]
-    src = ["import math", "import numpy as np", "from numba import njit", "", *helpers, "",
+    src = ["import math", "import numpy as np", "from numba import njit", "", *helpers_for("\n".join(loop)), "",
            "@njit(cache=True, nogil=True, error_model='numpy')",
            f"def {name}(th, {', '.join(scalars)}, c, out):",
            *(f"    k{i} = c[{i}]" for i in range(len(w.consts))),

@@ -103,8 +103,8 @@ def warm_up(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, sigm
 
 def warm_search(problem: FitProblem, nat, lo, hi, integ, popsize: int) -> WarmUp:
     """The global search's own first calls, traced in a thread while the cloud's noise level is
-    measured and its grid built (numpy, which mostly releases the GIL): the native part table's
-    program (compiler.native, one batch size), the `require` check at the shapes the search
+    measured and its grid built (numpy, which mostly releases the GIL): the native part table
+    (its numba code's build, or its JAX program's trace at one batch size), the `require` check at the shapes the search
     asks for (its initial draws and single candidates), the part origins and their batched
     steps (fit.moves). In a fresh process each cost its trace on the first search's path:
     ~0.65 s for the table, ~0.6 s for a column row's check."""
