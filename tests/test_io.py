@@ -27,6 +27,24 @@ def test_ply_round_trip(good_ply):
     assert len(c.sha256) == 64
 
 
+def test_non_finite_rows_are_dropped_and_counted(tmp_path):
+    """read_cloud tests a sum of every value first: NaN, or +inf beside -inf (a NaN sum), sends it
+    to the row by row test; a sum that overflows with every value finite keeps every point."""
+    import hashlib
+    from genfit.writers import write_cloud
+    pts = np.random.default_rng(0).normal(size=(100, 3))
+    bad = pts.copy()
+    bad[5, 0], bad[7, 1], bad[9, 2] = np.nan, np.inf, -np.inf
+    huge = pts.copy()
+    huge[:, 0] = 1e308  # finite, their sum is not
+    for name, cloud, kept in (("bad.ply", bad, np.setdiff1d(np.arange(100), [5, 7, 9])), ("huge.ply", huge, np.arange(100))):
+        write_cloud(tmp_path / name, cloud)
+        c = read_cloud(str(tmp_path / name))
+        np.testing.assert_array_equal(c.points, cloud[kept])
+        assert (c.n_read, c.n_dropped) == (100, 100 - len(kept))
+        assert c.sha256 == hashlib.sha256((tmp_path / name).read_bytes()).hexdigest()
+
+
 def _broken(tmp_path, good_ply):
     path, _ = good_ply
     data = path.read_bytes()

@@ -19,3 +19,11 @@ def test_fit_knows_no_language():
 def test_language_has_no_numerics():
     mods = _loaded("genfit.load")
     assert not {m for m in mods if m.split(".")[0] in ("numpy", "jax", "build123d")}
+
+
+def test_fit_path_imports_no_scipy_optimize():
+    """scipy.optimize (~0.9 s of a fresh process, most of it scipy's own) is imported where the
+    polish and the moves first need it, or by fit.warm's thread while a long search runs; and
+    scipy.spatial where the noise is measured, not before."""
+    mods = _loaded("genfit.fit.run, genfit.fit.match, genfit.commands, genfit.cli")
+    assert not {m for m in mods if m.startswith(("scipy.optimize", "scipy.spatial"))}

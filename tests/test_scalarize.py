@@ -140,3 +140,19 @@ def test_a_remainder_alone_brings_the_division_it_calls():
     out = np.empty((3, 1))
     tab(np.array([[7.0], [-7.0], [2.0]]), 0.0, consts, out)
     assert out[:, 0].tolist() == [1.0, -1.0, 2.0]
+
+
+def test_constant_frames_are_numpys_and_match_the_traced_ones():
+    """compiler.frames computes the frame of a constant axis (the evaluator's +z) in numpy, and it
+    is the frame JAX traces for the same axis as a variable."""
+    import jax
+    from genfit.compiler import frames
+    rng = np.random.default_rng(3)
+    for z in [np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), np.array([0.95, 0.1, 0.2]), rng.normal(size=3)]:
+        x = rng.normal(size=3)
+        const_z, const_zx = frames.frame_from_z(z), frames.frame_zx(z, x)
+        assert isinstance(const_z, np.ndarray) and isinstance(const_zx, np.ndarray)
+        np.testing.assert_allclose(const_z, np.asarray(jax.jit(frames.frame_from_z)(z)), atol=1e-15)
+        np.testing.assert_allclose(const_zx, np.asarray(jax.jit(frames.frame_zx)(z, x)), atol=1e-15)
+        np.testing.assert_allclose(const_z.T @ const_z, np.eye(3), atol=1e-15)
+        assert np.linalg.det(const_z) > 0

@@ -10,6 +10,8 @@ import threading
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from genfit.compiler import frames
 from genfit.compiler.affine import translational_loop
 from genfit.compiler.kinds import LAYOUT, is_bspline, kind_name
@@ -88,7 +90,7 @@ class Evaluator:
             if e.id in env:
                 return env[e.id]
             if e.id in _AXES:
-                return jnp.array(_AXES[e.id])
+                return np.array(_AXES[e.id])  # a constant: its frames are numpy's (compiler.frames)
             if e.id == "pi":
                 return math.pi
             raise ModelError(f"'{e.id}' cannot be used here", e.span,

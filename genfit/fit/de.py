@@ -12,7 +12,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
 
 COLLAPSED = 1e-3  # a population within this share of every bound's range has converged
@@ -113,6 +112,7 @@ def evolve_scipy(func, lo, hi, init, gens: int, rng: np.random.Generator, integr
     The template matcher (fit.match) keeps it: its generations cost far more than the partners'
     draw, and its results on the ridge depend on the stream (the pattern width `a` is barely
     held by the data: seeds 0-2 give e_surface 0.04 or 0.13-0.15 um with either implementation)."""
+    from scipy.optimize import differential_evolution
     integ = None if integrality is None or not np.any(integrality) else integrality
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

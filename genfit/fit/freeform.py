@@ -18,7 +18,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from genfit.diagnostics import UsageError
 from genfit.fit.objective import BATCH
@@ -74,6 +73,7 @@ def data_surface(data: np.ndarray, k: int = 10) -> np.ndarray:
     neighbours' plane (PCA) and r, its distance to the 4th nearest (the local point spacing).
     (A local quadric instead of the plane was tried: at paper 2's density, 0.6 mm spacing on a
     3 mm ridge, its neighbourhood flattens the ridge and biases w and h more, not less.)"""
+    from scipy.spatial import cKDTree
     tree = cKDTree(data)
     k = min(k, len(data))
     dist, nn = tree.query(data, k=k)

@@ -13,7 +13,6 @@ import functools
 import weakref
 
 import numpy as np
-from scipy.optimize import least_squares, lsq_linear
 
 from genfit.fit.objective import native_of
 from genfit.fit.origins import INDEX, TableOrigins
@@ -70,6 +69,7 @@ def _bounded_step(J: np.ndarray, r0: np.ndarray, dlo: np.ndarray, dhi: np.ndarra
     """The step d within [dlo, dhi] that minimises |r0 + J d|, and of those the shortest: a
     parameter the origins do not depend on (a radius) stays where it was. (A tiny ridge, 1e-6
     of J's norm, picks it; bvls alone put such a parameter at a bound.)"""
+    from scipy.optimize import lsq_linear
     lam = 1e-6 * max(1.0, float(np.linalg.norm(J)))
     A = np.vstack([J, lam * np.eye(J.shape[1])])
     b = np.concatenate([-r0, np.zeros(J.shape[1])])
@@ -235,6 +235,7 @@ class IntegerMoves:
             th[cont] = u
             rows, h = central_steps(th, cont)
             return _jacobian(self.origins(rows)[0], h)[b].reshape(-1, len(cont))
+        from scipy.optimize import least_squares
         try:
             # dogbox: 2 evaluations for these (linear) targets; scipy 1.17's trf stopped at 30, 5e-6 short of a bound
             r = least_squares(res, np.clip(u0, lo, hi), jac=jac, bounds=(lo, hi), max_nfev=30, method="dogbox")

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize
 
 from genfit.fit.objective import Objective
 
@@ -24,6 +23,7 @@ def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
         g = np.asarray(g)[free] * scale
         return float(v), np.where(np.isfinite(g), g, 0.0)
 
+    from scipy.optimize import minimize  # imported in fit.warm's thread while a long search runs
     u0 = np.clip((base[free] - lo[free]) / scale, 0, 1)
     res = minimize(fg, u0, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * int(free.sum()),
                    options={"maxiter": maxiter, "ftol": 1e-12, "gtol": 1e-10})

@@ -11,6 +11,7 @@ scalars), so they fill the same caches; their values are thrown away.
 from __future__ import annotations
 
 import atexit
+import importlib
 import threading
 import weakref
 
@@ -32,6 +33,7 @@ def _mid(lo, hi, integ) -> np.ndarray:
 def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: float, rho: float):
     from genfit.fit.uncertainty import INLIER, _moments
     from genfit.jaxcfg import jnp
+    yield lambda: importlib.import_module("scipy.optimize")  # the polish's and the moves' (~0.9 s)
     theta = _mid(lo, hi, integ)
     free = ~integ & (hi > lo)
     big = np.zeros((BLOCKS[-1], 3))
