@@ -28,8 +28,20 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
                 as_json, formats, settings_fn, roi_fn, values_fn, exclude=(), up=None, metric="data-to-model",
                 roi_points=None, template_samples=595, mesh_unit="1mm") -> None:
     """Fit one model, or several (model selection: each fitted, ranked by RANKING_RULE, the winner's
-    result written with `ranking`). Once the input is read, the CAD exporters get ready in a worker
-    process while the fit runs (export.worker)."""
+    result written with `ranking`). The CAD exporters get ready in a worker process from the start
+    (export.worker): on a 200k-point row the fit ends before build123d's import does, and this
+    process's start-up (jax's import, the model's compile) leaves a core idle. A bad input stops
+    the worker at once."""
+    from genfit.export.worker import Prepared
+    with Prepared(formats).start() as prepared:
+        _fit_and_write(prepared, models, cloud_path, outdir, sets, bounds, noise, instances, roi, objective, seed,
+                       as_json, formats, settings_fn, roi_fn, values_fn, exclude, up, metric, roi_points,
+                       template_samples, mesh_unit)
+
+
+def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
+                   as_json, formats, settings_fn, roi_fn, values_fn, exclude, up, metric, roi_points,
+                   template_samples, mesh_unit) -> None:
     import math
 
     import numpy as np
@@ -92,46 +104,44 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         eps = estimate_noise(cloud.points - np.asarray(origin), np.random.default_rng(seed))
         noise_source = "estimated (median thickness of 16-point neighbourhoods)"
     fits = []
-    from genfit.export.worker import Prepared
-    with Prepared(formats).start() as prepared:  # the input is read, the models load: a fit will run
-        for model, program, (s_m, b_m) in zip(models, programs, given):
-            sets_v, bounds_v = settings_fn(program, s_m, b_m)
-            result, problem = _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective,
-                                         seed, n_inst, metric, template_samples)
-            result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
-                                    "roi": list(region) if region else None, "roi_points": selection,
-                                    "exclude": excluded,
-                                    "plane_size": problem.meta["plane_size"]})
-            if level is not None:
-                _unlevel(result, level)
-            fits.append((model, result, problem))
-        if len(fits) > 1:
-            n = len(cloud.points)
-            rows = []
-            for model, result, problem in fits:
-                k = problem.spec.dim
-                f = result.objective["value"]
-                rows.append({"model": model, "name": result.model["name"], "score": f + 0.5 * k * math.log(n),
-                             "objective": f, "parameters": k, "inliers": result.instances[0].inliers})
-            order = sorted(range(len(rows)), key=lambda i: rows[i]["score"])
-            model, result, problem = fits[order[0]]
-            result.settings["ranking"] = {"rule": RANKING_RULE, "points": n}
-            result.ranking = [rows[i] for i in order]
-        else:
-            model, result, problem = fits[0]
-        result.timing["wall_s"] = time.perf_counter() - t0
-        outdir = Path(outdir)
-        if outdir.exists() and not outdir.is_dir():
-            raise UsageError("exists and is not a folder", field=f"-o {outdir}")
-        written = []
-        if formats:
-            from genfit.export.run import export_result
-            written = export_result(result, formats, outdir, points=scan_points, prepared=prepared)
-        save_result(result, outdir / "result.json")  # last: its presence means the run completed
-        if as_json:
-            sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
-        else:
-            _summary(result, outdir, [p.name for p in written])
+    for model, program, (s_m, b_m) in zip(models, programs, given):
+        sets_v, bounds_v = settings_fn(program, s_m, b_m)
+        result, problem = _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective,
+                                     seed, n_inst, metric, template_samples)
+        result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
+                                "roi": list(region) if region else None, "roi_points": selection,
+                                "exclude": excluded,
+                                "plane_size": problem.meta["plane_size"]})
+        if level is not None:
+            _unlevel(result, level)
+        fits.append((model, result, problem))
+    if len(fits) > 1:
+        n = len(cloud.points)
+        rows = []
+        for model, result, problem in fits:
+            k = problem.spec.dim
+            f = result.objective["value"]
+            rows.append({"model": model, "name": result.model["name"], "score": f + 0.5 * k * math.log(n),
+                         "objective": f, "parameters": k, "inliers": result.instances[0].inliers})
+        order = sorted(range(len(rows)), key=lambda i: rows[i]["score"])
+        model, result, problem = fits[order[0]]
+        result.settings["ranking"] = {"rule": RANKING_RULE, "points": n}
+        result.ranking = [rows[i] for i in order]
+    else:
+        model, result, problem = fits[0]
+    result.timing["wall_s"] = time.perf_counter() - t0
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise UsageError("exists and is not a folder", field=f"-o {outdir}")
+    written = []
+    if formats:
+        from genfit.export.run import export_result
+        written = export_result(result, formats, outdir, points=scan_points, prepared=prepared)
+    save_result(result, outdir / "result.json")  # last: its presence means the run completed
+    if as_json:
+        sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
+    else:
+        _summary(result, outdir, [p.name for p in written])
 
 
 def _mesh_unit(value: str) -> float:
