@@ -192,7 +192,11 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
     if kind is None:
         raise InputError(f"unknown cloud format '{p.suffix}'", file=path,
                          hint="supported: " + ", ".join(sorted(FORMATS)) + ", COLMAP points3D.txt/.bin, Bundler .out")
-    digest = _Digest(p)  # hashed in a thread while the file is parsed (hashlib releases the GIL)
+    # the sha256 in a thread while the file is parsed (hashlib releases the GIL; 48 MB: ~0.07 s)
+    from concurrent.futures import ThreadPoolExecutor
+    hasher = ThreadPoolExecutor(1)
+    digest = hasher.submit(file_sha256, p)
+    hasher.shutdown(wait=False)
     pts = read_sfm(p) if kind == "sfm" else _READERS[kind](p)
     if select is not None:
         if len(select) and int(np.max(select)) >= len(pts):
@@ -220,28 +224,6 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
         pts = pts[inside]
     return Cloud(np.ascontiguousarray(pts), str(path), digest.result(), n_read, int(n_read - np.count_nonzero(finite)),
                  n_roi)
-
-
-class _Digest:
-    """file_sha256(path) in a thread: a 2M-point PLY's 48 MB take ~0.07 s."""
-
-    def __init__(self, path: Path):
-        import threading
-        self._out: list = []
-
-        def run():
-            try:
-                self._out.append(file_sha256(path))
-            except BaseException as e:  # noqa: BLE001  raised in the caller's thread by result()
-                self._out.append(e)
-        self._thread = threading.Thread(target=run, daemon=True)
-        self._thread.start()
-
-    def result(self) -> str:
-        self._thread.join()
-        if isinstance(self._out[0], BaseException):
-            raise self._out[0]
-        return self._out[0]
 
 
 LOCAL_NOISE_POINTS = 500_000  # above this, neighbourhoods are searched in blocks (estimate_noise)

@@ -58,18 +58,25 @@ def to_json(kind: str, R, t, p) -> dict:
     raise KeyError(kind)
 
 
-def _frame_from_z(z):
-    z = np.asarray(z, float)
-    z = z / np.linalg.norm(z)
-    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
-    return _frame_zx(z, helper)
+EPS = 1e-24  # a zero vector normalises to zero, as compiler.frames' JAX frames do
 
 
-def _frame_zx(z, x):
-    z = np.asarray(z, float) / np.linalg.norm(z)
+def normalized(v) -> np.ndarray:
+    v = np.asarray(v, float)
+    return v / np.sqrt(max(float(v @ v), EPS))
+
+
+def frame_from_z(z) -> np.ndarray:
+    """compiler.frames.frame_from_z in numpy (columns: the local x, y, z axes)."""
+    z = normalized(z)
+    return frame_zx(z, np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0]))
+
+
+def frame_zx(z, x) -> np.ndarray:
+    """compiler.frames.frame_zx in numpy."""
+    z = normalized(z)
     x = np.asarray(x, float)
-    x = x - (x @ z) * z
-    x /= np.linalg.norm(x)
+    x = normalized(x - (x @ z) * z)
     return np.stack([x, np.cross(z, x), z], axis=1)
 
 
@@ -95,22 +102,22 @@ def from_json(d: dict) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
         R = np.asarray(d["rotation"], float)
         return kind, R, np.asarray(d["translation"], float) + R @ md.center, np.zeros(0)
     if k == "plane":
-        return k, _frame_from_z(d["normal"]), np.asarray(d["point"], float), np.zeros(0)
+        return k, frame_from_z(d["normal"]), np.asarray(d["point"], float), np.zeros(0)
     if k == "rectangle":
-        return k, _frame_zx(d["normal"], d["xdir"]), np.asarray(d["center"], float), np.asarray(d["size"], float)
+        return k, frame_zx(d["normal"], d["xdir"]), np.asarray(d["center"], float), np.asarray(d["size"], float)
     if k == "disc":
-        return k, _frame_from_z(d["normal"]), np.asarray(d["center"], float), np.array([d["radius"]])
+        return k, frame_from_z(d["normal"]), np.asarray(d["center"], float), np.array([d["radius"]])
     if k == "box":
         return k, np.asarray(d["rotation"], float), np.asarray(d["center"], float), np.asarray(d["size"], float)
     if k == "cylinder":
-        return k, _frame_from_z(d["axis"]), np.asarray(d["base"], float), \
+        return k, frame_from_z(d["axis"]), np.asarray(d["base"], float), \
             np.array([d["radius"], d["height"], float(d.get("caps", True))])
     if k == "cone":
-        return k, _frame_from_z(d["axis"]), np.asarray(d["base"], float), \
+        return k, frame_from_z(d["axis"]), np.asarray(d["base"], float), \
             np.array([d["radius"], d["top_radius"], d["height"], float(d.get("caps", True))])
     if k == "sphere":
         return k, np.eye(3), np.asarray(d["center"], float), np.array([d["radius"]])
     if k == "torus":
-        return k, _frame_from_z(d["axis"]), np.asarray(d["center"], float), \
+        return k, frame_from_z(d["axis"]), np.asarray(d["center"], float), \
             np.array([d["major_radius"], d["minor_radius"]])
     raise KeyError(k)

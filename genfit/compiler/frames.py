@@ -1,6 +1,7 @@
 """Rigid frames (R, t) in JAX: columns of R are the local x, y, z axes in world coordinates.
 
-A frame of constant axes (numpy arrays: the evaluator's `+z`, numbers) is computed in numpy:
+A frame of constant axes (numpy arrays: the evaluator's `+z`, numbers) is computed in numpy
+(compiler.canonical's, the frames of result.json's primitives):
 a column row's 40 columns traced ~30 JAX operations each for the same vertical frame (~0.4 s
 of a fresh process's compile), and the part table (compiler.part_table) gets the frame as
 constants instead of operations."""
@@ -8,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from genfit.compiler import canonical
 from genfit.jaxcfg import jnp
 
-_EPS = 1e-24
+_EPS = canonical.EPS
 
 
 def _constant(*vs) -> bool:
@@ -19,16 +21,14 @@ def _constant(*vs) -> bool:
 
 def normalize(v):
     if _constant(v):
-        v = np.asarray(v, float)
-        return v / np.sqrt(max(float(np.sum(v * v)), _EPS))
+        return canonical.normalized(v)
     return v / jnp.sqrt(jnp.maximum(jnp.sum(v * v), _EPS))
 
 
 def frame_from_z(z):
     """A right-handed frame whose z axis is `z` (normalised); x chosen smoothly away from z."""
     if _constant(z):
-        z = normalize(z)
-        return frame_zx(z, np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0]))
+        return canonical.frame_from_z(z)
     z = normalize(jnp.asarray(z, float))
     helper = jnp.where(jnp.abs(z[0]) < 0.9, jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0]))
     return frame_zx(z, helper)
@@ -37,10 +37,7 @@ def frame_from_z(z):
 def frame_zx(z, x):
     """Frame with z along `z` and x along the part of `x` orthogonal to it."""
     if _constant(z, x):
-        z = normalize(z)
-        x = np.asarray(x, float)
-        x = normalize(x - np.dot(x, z) * z)
-        return np.stack([x, np.cross(z, x), z], axis=1)
+        return canonical.frame_zx(z, x)
     z = normalize(jnp.asarray(z, float))
     x = jnp.asarray(x, float)
     x = normalize(x - jnp.dot(x, z) * z)
