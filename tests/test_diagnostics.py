@@ -91,3 +91,39 @@ def test_composition_labels_parts(tmp_path):
     labels = [p["label"] for p in pb.parts(np.zeros(0))]
     assert labels == [f"{s}/column[{i}]" for s in ("north", "south") for i in range(3)]
     assert all(p["class"] == "Column" for p in pb.parts(np.zeros(0)))
+
+
+def test_grammar_tables_cached_and_rebuilt_when_unreadable(tmp_path, monkeypatch, capfd):
+    """The parser's LALR tables go to $GENFIT_CACHE_DIR/grammar; a damaged file is rebuilt without
+    a word, and the parser from the file reports the same positioned errors."""
+    from genfit.grammar import parse
+    monkeypatch.setenv("GENFIT_CACHE_DIR", str(tmp_path))
+    bad = tmp_path / "bad.gm"
+    bad.write_text(CASES[0][1])
+
+    def fresh_check():
+        parse.parser.cache_clear()
+        load_model(_write(tmp_path, GOOD))
+        with pytest.raises(ModelError, match=CASES[0][3]) as e:
+            load_model(str(bad))
+        return str(e.value)
+    try:
+        built = fresh_check()
+        (cached,) = (tmp_path / "grammar").iterdir()
+        assert cached.stat().st_size > 1000
+        assert fresh_check() == built  # loaded from the file
+        cached.write_bytes(b"not a lark cache\n\x00\x01")
+        assert fresh_check() == built  # rebuilt
+        assert cached.read_bytes()[:16] != b"not a lark cache"
+        assert ":3:" in built and capfd.readouterr().err == ""
+        monkeypatch.setenv("GENFIT_NO_CACHE", "1")
+        cached.unlink()
+        assert fresh_check() == built and not cached.exists()
+    finally:
+        parse.parser.cache_clear()
+
+
+def _write(d, src):
+    p = d / "good.gm"
+    p.write_text(src)
+    return str(p)

@@ -42,12 +42,19 @@ def test_block_noise_estimate_matches_full_tree(noise, monkeypatch):
 
 
 def test_counting_sort_makes_the_grid_of_the_plain_sort(monkeypatch):
-    """fit.grid.CellGrid sorts the points into cells by counting (boxes up to COUNTING_CELLS
-    cells), else by argsort: the same cells, counts and points, each point once."""
+    """fit.grid.CellGrid sorts the points into cells by numpy's radix argsort (boxes up to
+    RADIX_CELLS cells), by numba's counting sort (up to COUNTING_CELLS), else by argsort: the same
+    cells, counts and points, each point once; the first two in the same (stable) order."""
     import genfit.fit.grid as grid_mod
     pts = scan_of("stdlib:box", dict(center=[0.0, 0.0, 0.0], size=[3.0, 2.0, 1.0], yaw=[0.3], pitch=[0.1],
                                      roll=[0.0]), 80000, 0.01, 0.2, 3)
     a = grid_mod.CellGrid(pts)
+    assert np.prod(grid_mod.cell_keys(pts, a.lo, a.points_hi, a.h)[1]) <= grid_mod.RADIX_CELLS  # the radix path
+    monkeypatch.setattr(grid_mod, "RADIX_CELLS", 0)
+    c = grid_mod.CellGrid(pts)
+    np.testing.assert_array_equal(a.order, c.order)
+    np.testing.assert_array_equal(a.sorted, c.sorted)
+    np.testing.assert_array_equal(a.starts, c.starts)
     monkeypatch.setattr(grid_mod, "COUNTING_CELLS", 0)
     b = grid_mod.CellGrid(pts)
     assert a.n_cells > 100

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from genfit.cache import cache_dir
 from genfit.compiler import scalarize
 from genfit.compiler.cells import MIN_POINTS, Cells
 from genfit.compiler.kernelgen import Slot, source
@@ -306,18 +307,6 @@ class Native:
         return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
 
 
-def _cache_dir() -> Path | None:
-    if os.environ.get("GENFIT_NO_CACHE", "") in ("1", "true", "yes"):
-        return None
-    root = os.environ.get("GENFIT_CACHE_DIR")
-    d = (Path(root) / "native") if root else Path.home() / ".cache" / "genfit" / "native"
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-        return d
-    except OSError:
-        return None
-
-
 _LOADED: dict[str, object] = {}
 
 
@@ -327,7 +316,7 @@ def _load(src: str):
     key = hashlib.sha256(src.encode()).hexdigest()[:20]
     if key in _LOADED:
         return _LOADED[key]
-    d = _cache_dir()
+    d = cache_dir("native")
     if d is None:
         d = Path(tempfile.mkdtemp(prefix="genfit-native-"))
         src = src.replace("cache=True", "cache=False")

@@ -34,6 +34,7 @@ MIN_CULL_POINTS = 50_000  # smaller clouds are scanned whole: the cells would co
 
 
 COUNTING_CELLS = 1 << 22  # boxes of up to this many cells are sorted by counting (the counts' array: 32 MB)
+RADIX_CELLS = 1 << 16     # ... and of up to this many (keys of 16 bits) by numpy's radix argsort
 
 
 def _bucket_py(points, keys, first):
@@ -99,7 +100,13 @@ class CellGrid:
             sizes = np.bincount(keys, minlength=int(total))
             occupied = np.flatnonzero(sizes)
             first = np.cumsum(sizes) - sizes
-            order, self.sorted = _bucket(self.points, keys, first)
+            if total <= RADIX_CELLS:  # the same order (stable: a cell's points in cloud order) without numba,
+                # whose first load in a fresh process (~1.2 s, holding its compiler's lock) the numba
+                # counting sort would wait for; the 2M temple's 32k cells: 0.25 s, the GIL released
+                order = np.argsort(keys.astype(np.uint16), kind="stable")
+                self.sorted = np.take(self.points, order, axis=0)
+            else:
+                order, self.sorted = _bucket(self.points, keys, first)
             starts = first[occupied]
         else:
             order = np.argsort(keys)  # within a cell the order does not matter

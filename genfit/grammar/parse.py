@@ -3,8 +3,10 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import lark
 from lark import Lark, Tree, UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
 
+from genfit.cache import cache_dir
 from genfit.diagnostics import ModelError, Span
 
 # How lark's terminal names read to a user.
@@ -19,8 +21,13 @@ _READABLE = {
 
 @lru_cache(maxsize=1)
 def parser() -> Lark:
+    """The LALR parser of the grammar; its tables are cached (genfit.cache, `grammar`): building
+    them takes ~0.2 s of every process, loading them 0.02 s. lark keys the file by the grammar's
+    and options' hash and rebuilds on any mismatch or unreadable file."""
+    d = cache_dir("grammar")
+    cache = str(d / f"genmodel-lark{lark.__version__}.cache") if d is not None else False
     return Lark.open_from_package("genfit.grammar", "genmodel.lark", parser="lalr",
-                                  propagate_positions=True, maybe_placeholders=True)
+                                  propagate_positions=True, maybe_placeholders=True, cache=cache)
 
 
 def _readable(names) -> str:
