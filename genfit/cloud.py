@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,10 +49,30 @@ class Cloud:
 RECENTRE_BEYOND = 1000.0  # m: farther than this from the origin, a cloud is fitted about its own centre
 
 
+_BOXES: dict[int, tuple] = {}  # id of a frozen array -> (its weak reference, lo, hi)
+
+
 def bbox(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) of (n, d) points. numpy's min over axis 0 of an (n, 3) array runs a strided loop
     (2M points: 0.15 s for both), a column at a time 0.025 s; a C-ordered array seen as rows of
-    16 points (n / 16, 16 d) reduces 48 contiguous columns at once, 0.015 s."""
+    16 points (n / 16, 16 d) reduces 48 contiguous columns at once, 0.015 s.
+
+    The box of a frozen array (read-only, owning its data, so nothing can change it: fit.pool's
+    points left) is computed once: an extraction asks for it ~6 times per instance (the search's
+    scan box, the chance and plane tests' volumes), 20-30 ms each at 2M points."""
+    frozen = isinstance(points, np.ndarray) and not points.flags.writeable and points.base is None
+    if frozen:
+        hit = _BOXES.get(id(points))
+        if hit is not None and hit[0]() is points:
+            return hit[1].copy(), hit[2].copy()
+    lo, hi = _bbox(points)
+    if frozen:
+        key = id(points)
+        _BOXES[key] = (weakref.ref(points, lambda _, key=key: _BOXES.pop(key, None)), lo.copy(), hi.copy())
+    return lo, hi
+
+
+def _bbox(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n, k = points.shape
     if points.flags.c_contiguous and n >= 64:
         m = n - n % 16

@@ -2,6 +2,7 @@
 of a distance pass) cut into shares that this thread and the pool's take as each comes free."""
 from __future__ import annotations
 
+import functools
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -21,13 +22,15 @@ def _pool() -> ThreadPoolExecutor:
 PIECES = 4  # shares per thread of a call's candidates (or of a distance pass's points), taken as threads come free
 
 
-def split(n: int, pieces: int | None = None) -> list[tuple[int, int]]:
+@functools.lru_cache(maxsize=1024)
+def split(n: int, pieces: int | None = None) -> tuple[tuple[int, int], ...]:
     """range(n) cut into `pieces` (default THREADS * PIECES, at most n) contiguous shares (a, b).
     A robust sum split over shares of the points is summed share by share, so those stay one
-    per thread: in float32 another grouping moves the sum by ~1e-6 of itself."""
+    per thread: in float32 another grouping moves the sum by ~1e-6 of itself. Remembered: a
+    search asks again for the same few sizes (its population's) ~1,800 times, 0.1 ms each."""
     k = max(1, min(n, THREADS * PIECES if pieces is None else pieces))
     cuts = np.linspace(0, n, k + 1).astype(int)
-    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:])]
+    return tuple((int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:]))
 
 
 def run_shares(kern, tab, pts, inv, jobs) -> None:

@@ -62,46 +62,76 @@ def evolve_many(func, groups, gens: int, rng: np.random.Generator, integrality=N
     bounds = np.cumsum([0] + sizes)
     S, dim = pop.shape
 
+    icols = np.flatnonzero(ig)
+    any_fixed = bool(fixed.any())
+
     def scale(u, rows=slice(None)):
         x = a[rows] + u * span[rows]
-        x[:, ig] = np.round(x[:, ig])
-        return np.where(fixed[rows], lo[rows], x)
+        if len(icols):
+            x[:, icols] = np.round(x[:, icols])
+        return np.where(fixed[rows], lo[rows], x) if any_fixed else x
 
     energies = np.array(func(scale(pop)), float)  # a copy: func may return a read-only view
-    live = [True] * len(groups)
+    G, m = len(groups), sizes[0]
+    equal = all(k == m for k in sizes)  # the strata: one (G, m, dim) view for the per-group steps
+    live = np.ones(G, bool)
+    at = np.arange(S)
+    local = np.tile(np.arange(m), G) if equal else None
+    offset = np.repeat(bounds[:-1], m) if equal else None
+    rows = None  # the members of the groups still running; None: all of them
     for _ in range(gens):
-        for g in range(len(groups)):
-            p = pop[bounds[g]:bounds[g + 1]]
-            live[g] = live[g] and float((p.max(axis=0) - p.min(axis=0)).max()) >= collapsed
-        if not any(live):
+        if equal:
+            sp = pop.reshape(G, m, dim)
+            live &= (sp.max(axis=1) - sp.min(axis=1)).max(axis=1) >= collapsed
+        else:
+            for g in range(G):
+                p = pop[bounds[g]:bounds[g + 1]]
+                live[g] = live[g] and float((p.max(axis=0) - p.min(axis=0)).max()) >= collapsed
+        if not live.any():
             break
-        best, r1, r2 = np.empty((S, dim)), np.empty(S, int), np.empty(S, int)
-        for g in range(len(groups)):
-            a0, a1 = bounds[g], bounds[g + 1]
-            best[a0:a1] = pop[a0 + int(np.argmin(energies[a0:a1]))]
-            p1, p2 = _partners(a1 - a0, rng)
-            r1[a0:a1], r2[a0:a1] = p1 + a0, p2 + a0
+        if not live.all():
+            rows = np.concatenate([np.arange(bounds[g], bounds[g + 1]) for g in range(G) if live[g]])
+        if equal:  # each group's best and partners, drawn group after group as _partners would
+            best = np.repeat(pop[energies.reshape(G, m).argmin(axis=1) + bounds[:-1]], m, axis=0)
+            draws = [(rng.integers(m - 1, size=m), rng.integers(m - 2, size=m)) for _g in range(G)]
+            r1, r2 = _steps(local, np.concatenate([d[0] for d in draws]), np.concatenate([d[1] for d in draws]), m)
+            r1, r2 = r1 + offset, r2 + offset
+        else:
+            best, r1, r2 = np.empty((S, dim)), np.empty(S, int), np.empty(S, int)
+            for g in range(G):
+                a0, a1 = bounds[g], bounds[g + 1]
+                best[a0:a1] = pop[a0 + int(np.argmin(energies[a0:a1]))]
+                p1, p2 = _partners(a1 - a0, rng)
+                r1[a0:a1], r2[a0:a1] = p1 + a0, p2 + a0
         f = rng.uniform(*mutation) if isinstance(mutation, tuple) else float(mutation)
         mutant = best + f * (pop[r1] - pop[r2])
         cross = rng.random((S, dim)) < recombination
-        cross[np.arange(S), rng.integers(dim, size=S)] = True   # at least one component from the mutant
+        cross[at, rng.integers(dim, size=S)] = True   # at least one component from the mutant
         trial = np.where(cross, mutant, pop)
         out = (trial < 0) | (trial > 1)
         if out.any():
             trial[out] = rng.random(int(np.count_nonzero(out)))
-        rows = np.concatenate([np.arange(bounds[g], bounds[g + 1]) for g in range(len(groups)) if live[g]])
-        e = np.asarray(func(scale(trial[rows], rows)), float)
-        keep = e <= energies[rows]
-        pop[rows[keep]], energies[rows[keep]] = trial[rows[keep]], e[keep]
+        if rows is None:
+            e = np.asarray(func(scale(trial)), float)
+            keep = e <= energies
+            pop[keep], energies[keep] = trial[keep], e[keep]
+        else:
+            e = np.asarray(func(scale(trial[rows], rows)), float)
+            keep = e <= energies[rows]
+            pop[rows[keep]], energies[rows[keep]] = trial[rows[keep]], e[keep]
     x = scale(pop)
     return [(x[bounds[g]:bounds[g + 1]], energies[bounds[g]:bounds[g + 1]]) for g in range(len(groups))]
 
 
 def _partners(S: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Two partners for each member i, distinct from each other and from i (S >= 3)."""
-    i = np.arange(S)
-    r1 = (i + 1 + rng.integers(S - 1, size=S)) % S            # any member but i
-    r2 = (i + 1 + rng.integers(S - 2, size=S)) % S            # any but i, then step over r1
+    return _steps(np.arange(S), rng.integers(S - 1, size=S), rng.integers(S - 2, size=S), S)
+
+
+def _steps(i, u1, u2, S: int) -> tuple[np.ndarray, np.ndarray]:
+    """The partners of members i (within populations of S) from their draws u1 < S - 1, u2 < S - 2."""
+    r1 = (i + 1 + u1) % S            # any member but i
+    r2 = (i + 1 + u2) % S            # any but i, then step over r1
     r2 = np.where((r2 - i) % S >= (r1 - i) % S, (r2 + 1) % S, r2)
     return r1, r2
 

@@ -77,6 +77,7 @@ class Pool:
         0.09-0.19 s)."""
         if self._points is None:
             self._points = np.compress(self.alive, self.all, axis=0)
+            self._points.flags.writeable = False  # frozen: cloud.bbox computes its box once
         return self._points
 
     def take_out(self, mask: np.ndarray) -> None:
