@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from genfit.fit.de import _partners, evolve, evolve_many, evolve_scipy
+from genfit.fit.de import _group_steps, _group_steps_apart, _partners, evolve, evolve_many, evolve_scipy
 
 
 def test_partners_are_distinct_and_cover_the_population():
@@ -75,3 +75,31 @@ def test_evolve_many_keeps_each_group_to_its_own_bounds_and_best():
         assert abs(best[1] - 0.3) < 0.01 and abs(best[2] + 1.2) < 0.01, best
         assert np.allclose(en, bowl(pop))
     assert scored[0] == 135 and min(scored) < 135  # a group stops being scored once it has collapsed
+
+
+def test_batched_group_steps_draw_what_the_per_group_steps_draw():
+    """evolve_many's strata (groups of one size) take their bests, partners and collapse test
+    for all groups at once: the same arrays, the same groups stopped and the same random stream
+    as one group at a time, so a search's results do not depend on which path ran."""
+    for seed in range(20):
+        r = np.random.default_rng(seed)
+        G, m, dim = int(r.integers(1, 6)), int(r.integers(3, 50)), int(r.integers(1, 7))
+        pop = r.random((G * m, dim))
+        if seed % 2:
+            pop[:m] = 0.5 + 1e-4 * pop[:m]  # the first group has collapsed
+        energies = r.random(G * m)
+        energies[m // 2] = energies[m // 2 + 1] = -1.0  # a tie: the first is the best
+        bounds = np.arange(G + 1) * m
+        out = []
+        for steps in (_group_steps, _group_steps_apart):
+            live, rng = np.ones(G, bool), np.random.default_rng(seed + 50)
+            out.append((steps(pop, energies, bounds, rng, live, 1e-3), live, rng.random()))
+        (a, live_a, next_a), (b, live_b, next_b) = out
+        np.testing.assert_array_equal(live_a, live_b)
+        assert live_a[0] == (seed % 2 == 0) and next_a == next_b
+        if a is None:
+            assert b is None and G == 1 and seed % 2
+            continue
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+        assert (a[0][:m] == pop[m // 2]).all()

@@ -187,3 +187,27 @@ def test_warm_up_compiles_what_the_polish_then_calls():
     obj.curvature(theta, pts[:BLOCKS[-1] + 100], s * s, basis, 1.5)
     standard_errors(pb, theta, pts, s, integ, lo, hi)
     assert [k._cache_size() for k in kernels] == before
+
+
+def test_a_frozen_arrays_box_is_computed_once(monkeypatch):
+    """cloud.bbox keeps the box of a read-only array that owns its data (fit.pool's points left),
+    and of nothing else; the caller may change what it was given; a freed array's entry goes."""
+    import gc
+    calls = []
+    inner = cloud_mod._bbox
+    monkeypatch.setattr(cloud_mod, "_bbox", lambda p: calls.append(len(p)) or inner(p))
+    pts = np.random.default_rng(0).normal(size=(1000, 3))
+    frozen = pts.copy()
+    frozen.flags.writeable = False
+    lo, hi = cloud_mod.bbox(frozen)
+    lo[:] = 99.0  # the caller's copy
+    lo2, hi2 = cloud_mod.bbox(frozen)
+    np.testing.assert_array_equal(lo2, pts.min(axis=0))
+    np.testing.assert_array_equal(hi2, pts.max(axis=0))
+    assert calls == [1000]
+    cloud_mod.bbox(pts), cloud_mod.bbox(pts), cloud_mod.bbox(frozen[1:])  # writeable; a view
+    assert calls == [1000, 1000, 1000, 999]
+    n = len(cloud_mod._BOXES)
+    del frozen
+    gc.collect()
+    assert len(cloud_mod._BOXES) == n - 1

@@ -73,36 +73,17 @@ def evolve_many(func, groups, gens: int, rng: np.random.Generator, integrality=N
 
     energies = np.array(func(scale(pop)), float)  # a copy: func may return a read-only view
     G, m = len(groups), sizes[0]
-    equal = all(k == m for k in sizes)  # the strata: one (G, m, dim) view for the per-group steps
+    steps = _group_steps if all(k == m for k in sizes) else _group_steps_apart  # the strata: equal sizes
     live = np.ones(G, bool)
     at = np.arange(S)
-    local = np.tile(np.arange(m), G) if equal else None
-    offset = np.repeat(bounds[:-1], m) if equal else None
     rows = None  # the members of the groups still running; None: all of them
     for _ in range(gens):
-        if equal:
-            sp = pop.reshape(G, m, dim)
-            live &= (sp.max(axis=1) - sp.min(axis=1)).max(axis=1) >= collapsed
-        else:
-            for g in range(G):
-                p = pop[bounds[g]:bounds[g + 1]]
-                live[g] = live[g] and float((p.max(axis=0) - p.min(axis=0)).max()) >= collapsed
-        if not live.any():
+        drawn = steps(pop, energies, bounds, rng, live, collapsed)
+        if drawn is None:
             break
+        best, r1, r2 = drawn
         if not live.all():
             rows = np.concatenate([np.arange(bounds[g], bounds[g + 1]) for g in range(G) if live[g]])
-        if equal:  # each group's best and partners, drawn group after group as _partners would
-            best = np.repeat(pop[energies.reshape(G, m).argmin(axis=1) + bounds[:-1]], m, axis=0)
-            draws = [(rng.integers(m - 1, size=m), rng.integers(m - 2, size=m)) for _g in range(G)]
-            r1, r2 = _steps(local, np.concatenate([d[0] for d in draws]), np.concatenate([d[1] for d in draws]), m)
-            r1, r2 = r1 + offset, r2 + offset
-        else:
-            best, r1, r2 = np.empty((S, dim)), np.empty(S, int), np.empty(S, int)
-            for g in range(G):
-                a0, a1 = bounds[g], bounds[g + 1]
-                best[a0:a1] = pop[a0 + int(np.argmin(energies[a0:a1]))]
-                p1, p2 = _partners(a1 - a0, rng)
-                r1[a0:a1], r2[a0:a1] = p1 + a0, p2 + a0
         f = rng.uniform(*mutation) if isinstance(mutation, tuple) else float(mutation)
         mutant = best + f * (pop[r1] - pop[r2])
         cross = rng.random((S, dim)) < recombination
@@ -121,6 +102,42 @@ def evolve_many(func, groups, gens: int, rng: np.random.Generator, integrality=N
             pop[rows[keep]], energies[rows[keep]] = trial[rows[keep]], e[keep]
     x = scale(pop)
     return [(x[bounds[g]:bounds[g + 1]], energies[bounds[g]:bounds[g + 1]]) for g in range(len(groups))]
+
+
+def _group_steps(pop, energies, bounds, rng, live, collapsed):
+    """A generation's start for groups of one size, as arrays over all groups at once: `live`
+    cleared for the groups that collapsed (every range within `collapsed` of the unit cube);
+    None when none is left, else (each member's group's best, its two partners), the partners
+    drawn group after group as _partners draws them: the same as _group_steps_apart's to the bit."""
+    G, m, dim = len(bounds) - 1, bounds[1], pop.shape[1]
+    sp = pop.reshape(G, m, dim)
+    live &= (sp.max(axis=1) - sp.min(axis=1)).max(axis=1) >= collapsed
+    if not live.any():
+        return None
+    best = np.repeat(pop[energies.reshape(G, m).argmin(axis=1) + bounds[:-1]], m, axis=0)
+    draws = [(rng.integers(m - 1, size=m), rng.integers(m - 2, size=m)) for _ in range(G)]
+    r1, r2 = _steps(np.tile(np.arange(m), G), np.concatenate([d[0] for d in draws]),
+                    np.concatenate([d[1] for d in draws]), m)
+    offset = np.repeat(bounds[:-1], m)
+    return best, r1 + offset, r2 + offset
+
+
+def _group_steps_apart(pop, energies, bounds, rng, live, collapsed):
+    """_group_steps for groups of any sizes, one group at a time."""
+    S, dim = pop.shape
+    G = len(bounds) - 1
+    for g in range(G):
+        p = pop[bounds[g]:bounds[g + 1]]
+        live[g] = live[g] and float((p.max(axis=0) - p.min(axis=0)).max()) >= collapsed
+    if not live.any():
+        return None
+    best, r1, r2 = np.empty((S, dim)), np.empty(S, int), np.empty(S, int)
+    for g in range(G):
+        a0, a1 = bounds[g], bounds[g + 1]
+        best[a0:a1] = pop[a0 + int(np.argmin(energies[a0:a1]))]
+        p1, p2 = _partners(a1 - a0, rng)
+        r1[a0:a1], r2[a0:a1] = p1 + a0, p2 + a0
+    return best, r1, r2
 
 
 def _partners(S: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
