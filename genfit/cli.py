@@ -1,26 +1,25 @@
-"""The `genfit` command line: one public call per subcommand (models, check, sample, fit, export,
-denoise, mesh, regularize, compare)."""
+"""The `genfit` command line: one public call per subcommand (models, check, sample, fit, landscape,
+export, denoise, mesh, regularize, compare), parsed by the standard library's argparse: 2 ms,
+where typer 0.29 took ~0.3 s of every command (its import, and pydantic's at the parse) before
+any work (the arguments are declared in genfit.cliargs)."""
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
-from typing import List, Optional
 
-import typer
-
+from genfit.cliargs import command_parser, joined, top_parser
 from genfit.diagnostics import GenfitError, UsageError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Fit generative models (.gm) to 3D scans and export semantic CAD.")
+
+class _Exit(Exception):
+    def __init__(self, code: int):
+        self.code = code
 
 
-@app.callback()
-def _options(no_cache: bool = typer.Option(False, "--no-cache",
-                                           help="do not read or write the compiled-kernel cache "
-                                                "(~/.cache/genfit/xla or $GENFIT_CACHE_DIR)")):
-    if no_cache:
-        os.environ["GENFIT_NO_CACHE"] = "1"
+def _echo(msg: str) -> None:
+    sys.stdout.write(msg + "\n")
 
 
 def _err(msg: str) -> None:
@@ -94,48 +93,41 @@ def _run(fn):
         fn()
     except GenfitError as e:
         _err(e.render())
-        raise typer.Exit(e.exit_code)
+        raise _Exit(e.exit_code)
     except KeyboardInterrupt:
         _err("interrupted")
-        raise typer.Exit(130)
+        raise _Exit(130)
     except MemoryError:
         _err("error: out of memory; try a smaller cloud or --roi")
-        raise typer.Exit(1)
+        raise _Exit(1)
 
 
-@app.command()
-def models():
+def models(a):
     """List the standard models, one line each."""
     def body():
         from genfit.load import load_model, stdlib_names
         for name in stdlib_names():
             m = load_model(f"stdlib:{name}").main
             free = ", ".join(p.name for p in m.params if p.free)
-            typer.echo(f"stdlib:{name:<11} {m.name:<10} {m.doc}  [{free}]")
+            _echo(f"stdlib:{name:<11} {m.name:<10} {m.doc}  [{free}]")
     _run(body)
 
 
-@app.command()
-def check(model: str = typer.Argument(..., help="a .gm file or stdlib:NAME")):
+def check(a):
     """Parse and check a model; errors are printed as file:line:col."""
     def body():
         from genfit.load import load_model
-        prog = load_model(model)
+        prog = load_model(a.model)
         m = prog.main
-        typer.echo(f"{prog.file}: ok: model {m.name} ({m.cls or 'no class'}), "
-                   f"{sum(p.free for p in m.params)} free / {len(m.params)} parameters")
+        _echo(f"{prog.file}: ok: model {m.name} ({m.cls or 'no class'}), "
+              f"{sum(p.free for p in m.params)} free / {len(m.params)} parameters")
     _run(body)
 
 
-@app.command()
-def sample(model: str = typer.Argument(...),
-           set_: List[str] = typer.Option([], "--set", help="NAME=VALUE (units allowed: 30deg, 40cm)"),
-           n: int = typer.Option(100000, "-n", help="number of points"),
-           noise: float = typer.Option(0.0, "--noise", help="Gaussian noise along the normals, m"),
-           outliers: float = typer.Option(0.0, "--outliers", help="fraction of uniform outliers"),
-           seed: int = typer.Option(0, "--seed"),
-           output: Path = typer.Option(..., "-o", help="output cloud (.ply, .xyz)")):
+def sample(a):
     """Write a synthetic scan of one model instance."""
+    model, set_, n, noise, outliers, seed, output = a.model, a.set, a.n, a.noise, a.outliers, a.seed, a.output
+
     def body():
         import numpy as np
         from genfit.compiler.lower import compile_problem
@@ -169,166 +161,113 @@ def sample(model: str = typer.Argument(...),
         except ValueError as e:
             raise UsageError(str(e), field="--set")
         write_cloud(output, pts)
-        typer.echo(f"wrote {len(pts)} points to {output}")
+        _echo(f"wrote {len(pts)} points to {output}")
     _run(body)
 
 
-@app.command()
-def fit(args: List[str] = typer.Argument(..., metavar="MODEL... CLOUD",
-                                         help="one or more models (.gm files, stdlib:NAME, or a mesh file "
-                                              "(STL/OBJ/PLY/OFF) as a rigid template), then the cloud "
-                                              "(PLY, PCD, XYZ/PTS/CSV, LAS/LAZ or E57)"),
-        outdir: Path = typer.Option(Path("out"), "-o", help="output folder"),
-        set_: List[str] = typer.Option([], "--set", help="fix NAME=VALUE"),
-        bound: List[str] = typer.Option([], "--bound", help="search NAME=LO..HI"),
-        noise: str = typer.Option("auto", "--noise", help="noise level EPS (m) or auto"),
-        instances: str = typer.Option("1", "--instances", help="N or auto"),
-        roi: Optional[str] = typer.Option(None, "--roi", help="xmin,ymin,zmin,xmax,ymax,zmax"),
-        objective: str = typer.Option("robust", "--objective", help="robust or lsq"),
-        seed: int = typer.Option(0, "--seed"),
-        as_json: bool = typer.Option(False, "--json", help="print result.json to stdout"),
-        no_step: bool = typer.Option(False, "--no-step", help="skip model.step"),
-        formats: str = typer.Option("step", "--formats",
-                                    help="what to write besides result.json: step,gltf,ifc,jsonld,deviation,html "
-                                         "or all (see genfit export)"),
-        up: Optional[str] = typer.Option(None, "--up", help="the scan's vertical: auto (gravity from its dominant "
-                                                          "plane) or X,Y,Z; default +z"),
-        exclude: List[str] = typer.Option([], "--exclude",
-                                          help="a result.json whose fitted parts' inliers are taken out first"),
-        metric: str = typer.Option("data-to-model", "--metric",
-                                   help="data-to-model (paper 1's robust objective) or model-to-data (paper 2: "
-                                        "from the template's samples to the region)"),
-        roi_points: Optional[str] = typer.Option(None, "--roi-points",
-                                                 help="the region of interest: a file of point indices (one per "
-                                                      "line, or .npy) or of the selected points"),
-        template_samples: int = typer.Option(595, "--template-samples",
-                                             help="model-to-data: samples on the template (paper 2: 595)"),
-        mesh_unit: str = typer.Option("1mm", "--mesh-unit",
-                                      help="a mesh file given as the model: the unit of its coordinates "
-                                           "(STL has none; default 1mm)")):
+def fit(a):
     """Fit MODEL to CLOUD: writes OUTDIR/result.json and OUTDIR/model.step. With several models,
     each is fitted and they are ranked (result.json `ranking`); the winner's fit is written."""
     def body():
         from genfit.commands import fit_command
+        args = a.args
         if len(args) < 2:
             raise UsageError("expected MODEL... CLOUD: at least one model, then the cloud", field="fit")
         from genfit.export.run import parse_formats
-        fmts = [f for f in parse_formats(formats) if not (no_step and f == "step")]
-        fit_command(args[:-1], args[-1], outdir, set_, bound, noise, instances, roi, objective, seed, as_json,
-                    fmts, _settings, _roi, _parse_values, exclude, up, metric=metric, roi_points=roi_points,
-                    template_samples=template_samples, mesh_unit=mesh_unit)
+        fmts = [f for f in parse_formats(a.formats) if not (a.no_step and f == "step")]
+        fit_command(args[:-1], args[-1], a.outdir, a.set, a.bound, a.noise, a.instances, a.roi, a.objective, a.seed,
+                    a.json, fmts, _settings, _roi, _parse_values, a.exclude, a.up, metric=a.metric,
+                    roi_points=a.roi_points, template_samples=a.template_samples, mesh_unit=a.mesh_unit)
     _run(body)
 
 
-@app.command()
-def landscape(args: List[str] = typer.Argument(..., metavar="MODEL CLOUD", help="the model and the cloud of the fit"),
-              result: str = typer.Option(..., "--result", help="the fit's result.json"),
-              param: List[str] = typer.Option(..., "--param", help="a free parameter (NAME or NAME[K]); twice for a map"),
-              span: float = typer.Option(10.0, "--span", help="half-range in standard errors (or 5% of the bounds)"),
-              steps: int = typer.Option(41, "--steps", help="samples per axis"),
-              out: Path = typer.Option(Path("landscape.png"), "-o", help="the PNG (values go beside it as .json)"),
-              metric: Optional[str] = typer.Option(None, "--metric", help="default: the fit's own"),
-              instance: int = typer.Option(0, "--instance", help="which instance of result.json"),
-              roi_points: Optional[str] = typer.Option(None, "--roi-points", help="default: the fit's own")):
+def landscape(a):
     """Plot the objective around a fitted optimum against one parameter (a curve) or two (a map),
     like paper 2's sensitivity figures: how well the data determine each parameter."""
     def body():
         from genfit.commands import landscape_command
-        if len(args) != 2:
+        if len(a.args) != 2:
             raise UsageError("expected MODEL CLOUD", field="landscape")
-        for p in landscape_command(args[0], args[1], result, param, span, steps, out, metric, instance, roi_points):
-            typer.echo(f"wrote {p}")
+        for p in landscape_command(a.args[0], a.args[1], a.result, a.param, a.span, a.steps, a.out, a.metric,
+                                   a.instance, a.roi_points):
+            _echo(f"wrote {p}")
     _run(body)
 
 
-@app.command()
-def export(result: str = typer.Argument(..., help="a result.json"),
-           to: str = typer.Option("step", "--to", help="formats, comma-separated: step,gltf,ifc,jsonld,deviation,html "
-                                                      "or all"),
-           outdir: Optional[Path] = typer.Option(None, "-o", help="output folder (default: beside result)"),
-           cloud: Optional[str] = typer.Option(None, "--cloud", help="the scan, when it is no longer where result.json "
-                                                                    "says (deviation, html)"),
-           base_iri: Optional[str] = typer.Option(None, "--base-iri", help="IRI prefix of the JSON-LD resources"),
-           ns: List[str] = typer.Option([], "--ns", help="PREFIX=IRI: a JSON-LD namespace (crm, crmdig, prov, genfit)")):
+def export(a):
     """Export a fit result without fitting again: STEP (AP242, attributes as properties), glTF
     (.glb, attributes in node extras), IFC4, JSON-LD provenance (CIDOC-CRM, CRMdig, PROV-O), the
     scan's deviation from the model (PLY + JSON) and a self-contained HTML report."""
     def body():
         from genfit.export.run import export_result, parse_formats
         from genfit.result import load_result
-        fmts = parse_formats(to)
+        fmts = parse_formats(a.to)
         namespaces = {}
-        for item in ns:
+        for item in a.ns:
             k, sep, v = item.partition("=")
             if not sep or not k.strip() or not v.strip():
                 raise UsageError("expected PREFIX=IRI", field=f"--ns {item}")
             namespaces[k.strip()] = v.strip()
-        res = load_result(result)
-        out = outdir or Path(result).parent
-        for p in export_result(res, fmts, out, cloud=cloud, base_iri=base_iri, namespaces=namespaces):
-            typer.echo(f"wrote {p}")
+        res = load_result(a.result)
+        out = a.outdir or Path(a.result).parent
+        for p in export_result(res, fmts, out, cloud=a.cloud, base_iri=a.base_iri, namespaces=namespaces):
+            _echo(f"wrote {p}")
     _run(body)
 
 
-@app.command()
-def denoise(cloud: str = typer.Argument(..., help="a point cloud (any format genfit reads)"),
-            output: Path = typer.Option(..., "-o", help="output cloud (.ply or .xyz)"),
-            iterations: int = typer.Option(4, "--iterations", help="passes of the weighted median filter"),
-            voxel: str = typer.Option("auto", "--voxel", help="averaging grid (m), 0 none, auto: 2 noise levels"),
-            std_ratio: float = typer.Option(2.0, "--std-ratio", help="statistical outlier removal threshold"),
-            report: Optional[Path] = typer.Option(None, "--report", help="write the figures as JSON")):
+def denoise(a):
     """Paper 3's adaptive weighted median filter plus statistical outlier removal."""
     def body():
         from genfit.mesh.commands import denoise_command
-        denoise_command(cloud, output, iterations, voxel, std_ratio, report)
+        denoise_command(a.cloud, a.output, a.iterations, a.voxel, a.std_ratio, a.report)
     _run(body)
 
 
-@app.command()
-def mesh(cloud: str = typer.Argument(..., help="a (denoised) point cloud"),
-         output: Path = typer.Option(..., "-o", help="output mesh (.ply, .obj, .stl)"),
-         report: Optional[Path] = typer.Option(None, "--report", help="write the figures as JSON")):
+def mesh(a):
     """Triangulate a cloud: local Delaunay triangulations on tangent planes, merged by consensus."""
     def body():
         from genfit.mesh.commands import mesh_command
-        mesh_command(cloud, output, report)
+        mesh_command(a.cloud, a.output, a.report)
     _run(body)
 
 
-@app.command()
-def regularize(mesh_file: str = typer.Argument(..., metavar="MESH", help="a triangle mesh (.ply, .obj, .stl)"),
-               output: Path = typer.Option(..., "-o", help="output mesh"),
-               model: Optional[str] = typer.Option(None, "--model", help="a result.json: project onto its parts"),
-               cloud: Optional[str] = typer.Option(None, "--cloud", help="the scan the mesh was made from: "
-                                                   "refit the planes on its points (unbiased by the denoising)"),
-               delta1: Optional[float] = typer.Option(None, "--delta1", help="coplanarity angle in degrees "
-                                                      "(default: measured from the facets)"),
-               delta2: Optional[float] = typer.Option(None, "--delta2", help="coplanarity offset in m "
-                                                      "(default: 3x the vertices' roughness)"),
-               report: Optional[Path] = typer.Option(None, "--report", help="planes, lines and thresholds as JSON")):
+def regularize(a):
     """Paper 3: planes from the facets, vertices onto them, the surface cut along the 3-D lines."""
     def body():
         from genfit.mesh.commands import regularize_command
-        regularize_command(mesh_file, output, model, report, cloud, delta1, delta2)
+        regularize_command(a.mesh, a.output, a.model, a.report, a.cloud, a.delta1, a.delta2)
     _run(body)
 
 
-@app.command()
-def compare(mesh_file: str = typer.Argument(..., metavar="MESH", help="the mesh to judge"),
-            reference: str = typer.Option(..., "--reference", help="the true geometry as a mesh"),
-            outdir: Path = typer.Option(Path("compare"), "-o", help="output folder"),
-            samples: int = typer.Option(200_000, "--samples", help="points sampled on MESH")):
+def compare(a):
     """Paper 3's evaluation: accuracy and flatness on planes and on edges; per-vertex deviation."""
     def body():
         from genfit.mesh.commands import compare_command
-        compare_command(mesh_file, reference, outdir, samples)
+        compare_command(a.mesh, a.reference, a.outdir, a.samples)
     _run(body)
 
 
-def main():
+_COMMANDS = {f.__name__: f for f in (models, check, sample, fit, landscape, export, denoise, mesh, regularize,
+                                     compare)}
+
+
+def main(argv: list[str] | None = None):
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    top = top_parser(_COMMANDS)
+    ns = top.parse_args(argv)
+    if ns.command is None:
+        top.print_help()
+        sys.exit(0 if not argv else 2)
+    if ns.no_cache:
+        os.environ["GENFIT_NO_CACHE"] = "1"
+    cmd = _COMMANDS[ns.command]
+    p = command_parser(ns.command, cmd.__doc__ or "")
+    args = p.parse_intermixed_args(joined(ns.command, ns.rest))
     try:
-        app()
+        cmd(args)
+    except _Exit as e:
+        sys.exit(e.code)
     except SystemExit:
         raise
     except Exception as e:  # a bug of ours, not bad input: say so, briefly

@@ -39,9 +39,16 @@ class Cloud:
                 "outside_roi": self.n_roi_removed, "offset": list(self.offset)}
 
     def recentred(self, origin) -> "Cloud":
-        """The same cloud with `origin` (file coordinates) subtracted; `offset` records it."""
+        """The same cloud with `origin` (file coordinates) subtracted; `offset` records it. Where
+        that moves nothing (a cloud within RECENTRE_BEYOND of its origin), a read-only view of
+        the same points: no copy (2M points: 48 MB, ~0.1 s)."""
         origin = np.asarray(origin, float)
-        pts = self.points - (origin - np.asarray(self.offset, float))
+        shift = origin - np.asarray(self.offset, float)
+        if np.any(shift):
+            pts = self.points - shift
+        else:
+            pts = self.points.view()
+            pts.flags.writeable = False
         return Cloud(pts, self.path, self.sha256, self.n_read, self.n_dropped, self.n_roi_removed,
                      tuple(float(v) for v in origin), dict(self.meta))
 

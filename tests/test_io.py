@@ -90,6 +90,24 @@ def test_usage_errors_exit_2(tmp_path, good_ply):
     assert r.returncode == 2 and "reversed" in r.stderr
 
 
+def test_command_line_parse(tmp_path):
+    """argparse's two stages: options between positionals, a value starting with '-' taken as a
+    value, the command list without arguments, unknown commands and options exit 2."""
+    r = run_cli()
+    assert r.returncode == 0 and "commands:" in r.stdout and "fit " in r.stdout and "regularize" in r.stdout
+    r = run_cli("frobnicate")
+    assert r.returncode == 2 and "invalid choice: 'frobnicate'" in r.stderr
+    out = tmp_path / "s.ply"
+    r = run_cli("sample", "--set", "center=0,0,0", "stdlib:sphere", "--set", "radius=1", "-n", "500", "-o", out)
+    assert r.returncode == 0 and out.exists(), r.stderr
+    r = run_cli("sample", "stdlib:sphere", "--set", "center=0,0,0", "--set", "radius=1", "--noise", "-0.1", "-o", out)
+    assert r.returncode == 2 and "--noise" in r.stderr and "must be >= 0" in r.stderr
+    r = run_cli("sample", "stdlib:sphere", "--bogus", "-o", out)
+    assert r.returncode == 2 and "unrecognized arguments: --bogus" in r.stderr
+    r = run_cli("check", "--help")
+    assert r.returncode == 0 and "MODEL" in r.stdout and "Traceback" not in r.stderr
+
+
 def test_pcd_and_laz_readers(shared_data):
     c = read_cloud(str(shared_data / "pcl_table_mug" / "table_scene_mug_stereo_textured.pcd"))
     assert c.n_read == 307200 and len(c.points) == 209280 and c.n_dropped == 307200 - 209280

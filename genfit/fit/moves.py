@@ -24,17 +24,24 @@ def _pairs(labels: list[str], new_index, family: str | None = None) -> tuple[np.
     """Indices (a, b): part a of the old candidate is part b of the new one (`name[k]` ->
     `name[new_index(k)]`; new_index returns None for a part with no place in the new one), for
     the parts named `family` only if given."""
-    where = {lab: i for i, lab in enumerate(labels)}
+    repeated, where = _repeated(tuple(labels))
     a, b = [], []
-    for i, lab in enumerate(labels):
-        m = INDEX.match(lab)
-        if m and (family is None or m.group(1) == family):
-            k = new_index(int(m.group(2)))
-            j = None if k is None else where.get(f"{m.group(1)}[{k}]")
+    for i, name, k in repeated:
+        if family is None or name == family:
+            k2 = new_index(k)
+            j = None if k2 is None else where.get((name, k2))
             if j is not None:
                 a.append(i)
                 b.append(j)
     return np.asarray(a, int), np.asarray(b, int)
+
+
+@functools.lru_cache(maxsize=64)
+def _repeated(labels: tuple[str, ...]) -> tuple[list, dict]:
+    """([(i, name, k)] for the labels `name[k]`, {(name, k): i}): read once per model, where the
+    moves pair them ~60 times per search."""
+    found = [(i, m.group(1), int(m.group(2))) for i, m in enumerate(map(INDEX.match, labels)) if m]
+    return found, {(name, k): i for i, name, k in found}
 
 
 ROWS = 64  # candidates per call of the batched part origins (one shape: one trace per problem)
