@@ -126,7 +126,7 @@ def test_models_with_other_parts_stay_on_xla(monkeypatch):
     pb = compile_problem(load_model("stdlib:ridge"), ScanInfo((-5, -5, 0), (5, 5, 3)))
     assert native_of(pb) is None
     monkeypatch.setenv("GENFIT_NATIVE", "0")
-    assert part_table.build(lambda t: [], None, (0, 0, 0), 1) is None
+    assert part_table.build(lambda t: [], None, None, (0, 0, 0), 1) is None
 
 
 def test_kernels_are_cached_by_structure(tmp_path, monkeypatch):

@@ -19,7 +19,7 @@ from genfit.problem import ScanInfo
 
 def _jax_table(nat, th, s2, rho, n):
     out = np.asarray(nat._table(np.asarray(th, float), s2, rho, n))
-    return out[:, :-1], out[:, -1]
+    return out[:, :nat.width], out[:, -1]
 
 
 def _same(a, b):
@@ -52,6 +52,10 @@ def test_scalar_table_equals_the_jax_table(model):
     assert tab.shape == ref_tab.shape
     _same(tab, ref_tab)
     _same(extra, ref_extra)
+    if pb.meta["n_requires"]:  # the search's feasibility test reads the table's violation column
+        viol = nat.violations(th)
+        _same(viol, np.asarray(jax.vmap(pb.violation)(th)))
+        assert ((viol <= 0) == (np.asarray(jax.vmap(pb.violation)(th)) <= 0)).all() and (viol > 0).any()
 
 
 def _compiled(fn, dim, scalars=("s",)):

@@ -165,9 +165,8 @@ def compile_problem(program: ir.Program, scan: ScanInfo | None = None, sets=None
         """The problem's native kernels (compiler.native), or None; terms(violation, area, s2,
         rho, n): the objective's terms of theta alone (fit.objective.robust_terms)."""
         from genfit.compiler import part_table
-        return part_table.build(lambda theta: ev_fast.model_parts(values(theta)),
-                            lambda theta, s2, rho, n: terms(violation(theta), area(theta), s2, rho, n),
-                            origin, spec.dim)
+        return part_table.build(lambda theta: ev_fast.model_parts(values(theta)), violation,
+                                lambda v, theta, s2, rho, n: terms(v, area(theta), s2, rho, n), origin, spec.dim)
 
     @functools.cache
     def components():

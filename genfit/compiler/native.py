@@ -53,8 +53,8 @@ class Native:
     """The robust objective's sums (values, value_and_grad) and the points' distances
     (sqdistances) for one problem.
 
-    table: thetas (S, dim), s2, rho, n -> ((S, L) part table, (S,) the objective's terms of theta
-    alone: fit.objective.robust_terms)."""
+    table: thetas (S, dim), s2, rho, n -> (S, L + 2): the part table, each row's `require`
+    violation, the objective's terms of theta alone (fit.objective.robust_terms)."""
 
     def __init__(self, slots: tuple[Slot, ...], table, one=None, dim: int = 0):
         self.slots, self._table = slots, table
@@ -105,7 +105,7 @@ class Native:
                     try:
                         src, consts = scalarize.source(self._one, self._dim, ("s2", "rho", "n"))
                         fn = _load(src).table
-                        fn(np.zeros((1, self._dim)), 1.0, 0.0, 1.0, consts, np.zeros((1, self.width + 1)))
+                        fn(np.zeros((1, self._dim)), 1.0, 0.0, 1.0, consts, np.zeros((1, self.width + 2)))
                         self._scalar = (fn, consts)
                     except Exception as e:  # noqa: BLE001  Unsupported, or numba failed: the JAX table
                         self.table_failed = f"{type(e).__name__}: {e}"
@@ -128,12 +128,23 @@ class Native:
         0.14-0.24 ms): one call for a search's generation of up to 128 candidates (a row's 90,
         a flight's 120), where batches of 64 took two, and the table and the terms come back as
         one array (a conversion from JAX each, ~30 us)."""
+        out = self._rows(thetas, s2, rho, n)
+        return out[:, :self.width], out[:, -1]
+
+    def violations(self, thetas) -> np.ndarray:
+        """(S,) the `require` violations of the rows of thetas (0 where every constraint holds),
+        the table's column beside the terms: the search's feasibility test without a JAX
+        program of its own (its vmapped trace took ~0.4 s of every fresh process)."""
+        return self._rows(np.atleast_2d(np.asarray(thetas, float)), 1.0, 0.0, 1.0)[:, self.width]
+
+    def _rows(self, thetas, s2, rho, n) -> np.ndarray:
+        """(S, L + 2): each candidate's row of the table, its violation, its terms."""
         sc = self.scalar_table()
         if sc is not None:
             th = np.ascontiguousarray(thetas, np.float64)
-            out = np.empty((len(th), self.width + 1))
+            out = np.empty((len(th), self.width + 2))
             sc[0](th, float(s2), float(rho), float(n), sc[1], out)
-            return out[:, :-1], out[:, -1]
+            return out
         S = len(thetas)
         m = BATCH * max(1, -(-S // BATCH))
         if m > S:
@@ -141,7 +152,7 @@ class Native:
         out = [np.asarray(self._table(thetas[i:i + BATCH], float(s2), float(rho), float(n)))
                for i in range(0, m, BATCH)]
         out = out[0] if len(out) == 1 else np.concatenate(out)
-        return out[:S, :-1], out[:S, -1]
+        return out[:S]
 
     def preload(self) -> threading.Thread:
         """Load (or compile) the fit's kernels in a thread, while the cloud's noise is measured:

@@ -21,11 +21,11 @@ _REVOLVED_EXTENT = {  # radius of a surface of revolution about its local z, fro
 }
 
 
-def build(fast_parts, terms, origin, dim: int) -> Native | None:
+def build(fast_parts, violation, terms, origin, dim: int) -> Native | None:
     """The Native of a problem, or None where its parts are not all native kinds.
     fast_parts: theta -> the evaluator's parts with translational loops as PartArrays (traceable);
-    terms: theta, s2, rho, n -> the objective's terms of theta alone (traceable); origin: the
-    points' origin in the cloud's frame."""
+    violation: theta -> its `require` violation; terms: violation, theta, s2, rho, n -> the
+    objective's terms of theta alone (traceable); origin: the points' origin in the cloud's frame."""
     if not enabled() or importlib.util.find_spec("numba") is None:
         return None
     slots: list[Slot] = []
@@ -61,8 +61,9 @@ def build(fast_parts, terms, origin, dim: int) -> Native | None:
     if not structure:
         return None
 
-    def one(theta, s2, rho, n):  # a candidate's row of the table, the terms of theta alone last
-        return jnp.concatenate([row(theta), jnp.reshape(terms(theta, s2, rho, n), (1,))])
+    def one(theta, s2, rho, n):  # a candidate's row of the table, its violation, the terms of theta alone last
+        v = violation(theta)
+        return jnp.concatenate([row(theta), jnp.reshape(v, (1,)), jnp.reshape(terms(v, theta, s2, rho, n), (1,))])
 
     def table(thetas, s2, rho, n):
         return jax.vmap(lambda theta: one(theta, s2, rho, n))(thetas)

@@ -117,7 +117,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     de_sched = [s for s in sched if s >= 2 * sigma_f] or [sched[0]]
     feasible = None
     if problem.violation is not None and problem.meta.get("n_requires"):
-        viol = batch_violation(problem.violation)
+        nat = native_of(problem) if cfg.objective == "robust" else None
+        viol = nat.violations if nat is not None else batch_violation(problem.violation)  # the table's column
         feasible = lambda x: np.asarray(viol(x)) <= 0  # noqa: E731
     moves = IntegerMoves(problem, lo, hi, integ)
     warm = None

@@ -106,8 +106,8 @@ def warm_up(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, sigm
 def warm_search(problem: FitProblem, nat, lo, hi, integ, popsize: int) -> WarmUp:
     """The global search's own first calls, traced in a thread while the cloud's noise level is
     measured and its grid built (numpy, which mostly releases the GIL): the native part table
-    (its numba code's build, or its JAX program's trace at one batch size), the `require` check at the shapes the search
-    asks for (its initial draws and single candidates), the part origins and their batched
+    (its numba code's build, or its JAX program's trace at one batch size), without a native table the
+    `require` check at the shapes the search asks for (its initial draws and single candidates), the part origins and their batched
     steps (fit.moves). In a fresh process each cost its trace on the first search's path:
     ~0.65 s for the table, ~0.6 s for a column row's check."""
     from genfit.fit.objective import batch_violation
@@ -117,9 +117,9 @@ def warm_search(problem: FitProblem, nat, lo, hi, integ, popsize: int) -> WarmUp
     n_pop = max(popsize * len(lo), 20)
 
     def calls():
-        if nat is not None:
+        if nat is not None:  # its violation column is the search's feasibility test too
             yield lambda: nat.table(theta[None], 1.0, 0.0, 1)
-        if problem.violation is not None and problem.meta.get("n_requires"):
+        elif problem.violation is not None and problem.meta.get("n_requires"):
             viol = batch_violation(problem.violation)
             for m in (INIT_DRAWS * n_pop, 1):
                 yield lambda m=m: viol(np.repeat(theta[None], m, axis=0))
