@@ -1,8 +1,10 @@
 """`genfit fit` end to end: load, read, compile, fit, write result.json and model.step, summarise."""
 from __future__ import annotations
 
+import importlib
 import json
 import sys
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -136,6 +138,8 @@ def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noi
     written = []
     if formats:
         from genfit.export.run import export_result
+        if not as_json:  # the summary's rich (~0.08 s) imported while the worker writes the CAD files
+            threading.Thread(target=importlib.import_module, args=("rich.table",), daemon=True).start()
         written = export_result(result, formats, outdir, points=scan_points, prepared=prepared)
     save_result(result, outdir / "result.json")  # last: its presence means the run completed
     if as_json:
