@@ -15,6 +15,7 @@ plane's points out and searches again (`fit.run.fit`), and result.json lists wha
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,6 +70,15 @@ def _mad(r: np.ndarray) -> float:
 DECIDE_POINTS = 200_000  # a larger cloud is judged on a uniform subsample of this size
 
 
+@functools.lru_cache(maxsize=8)
+def _decide_pick(n: int) -> np.ndarray:
+    """The sorted subsample of DECIDE_POINTS of n points (a fixed draw: the same for every call
+    on n points, so drawn once; 20-40 ms at 2M, ~6 calls per extraction)."""
+    pick = np.sort(np.random.default_rng(0).choice(n, DECIDE_POINTS, replace=False, shuffle=False))
+    pick.flags.writeable = False
+    return pick
+
+
 def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, rounds: int = 4) -> PlanePiece | None:
     """The plane the instance's inliers (bool mask over `points`) lie on, or None when they do not.
 
@@ -76,7 +86,7 @@ def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, round
     than DECIDE_POINTS is judged on a uniform subsample (every count in the rule scales alike);
     the band of an accepted plane then covers every point."""
     if len(points) > DECIDE_POINTS:
-        pick = np.sort(np.random.default_rng(0).choice(len(points), DECIDE_POINTS, replace=False, shuffle=False))
+        pick = _decide_pick(len(points))
         piece = plane_piece(np.take(points, pick, axis=0), inliers[pick], threshold, rounds)
         if piece is None:
             return None
