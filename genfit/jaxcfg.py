@@ -8,6 +8,9 @@ The cache lives in $GENFIT_CACHE_DIR, default ~/.cache/genfit/xla; GENFIT_NO_CAC
 import os
 from pathlib import Path
 
+from genfit.startup import defer_f2py  # noqa: E402
+
+defer_f2py()
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")
 import jax  # noqa: E402
 

@@ -27,3 +27,13 @@ def test_fit_path_imports_no_scipy_optimize():
     scipy.spatial where the noise is measured, not before."""
     mods = _loaded("genfit.fit.run, genfit.fit.match, genfit.commands, genfit.cli")
     assert not {m for m in mods if m.startswith(("scipy.optimize", "scipy.spatial"))}
+
+
+def test_numpy_f2py_stays_unloaded_until_used():
+    """genfit.startup: scipy's array-API layer asks numpy for f2py (0.12 s to import), a lazy module
+    answers; a caller who uses f2py gets the real one."""
+    code = ("import sys, genfit.fit.run, scipy.linalg, scipy.optimize, scipy.spatial, numpy; "
+            "print('numpy.f2py.crackfortran' in sys.modules); print(numpy.f2py.run_main.__module__); "
+            "print('numpy.f2py.crackfortran' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "numpy.f2py.f2py2e", "True"]
