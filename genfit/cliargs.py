@@ -14,7 +14,7 @@ ARGS = {
     "models": [],
     "check": [("model", dict(metavar="MODEL", help="a .gm file or stdlib:NAME"))],
     "sample": [("model", dict(metavar="MODEL")),
-               (("--set",), dict(_LIST, help="NAME=VALUE (units allowed: 30deg, 40cm)")),
+               (("--set",), dict(_LIST, metavar="NAME=VALUE", help="units allowed: 30deg, 40cm")),
                (("-n",), dict(type=int, default=100000, help="number of points")),
                (("--noise",), dict(type=float, default=0.0, help="Gaussian noise along the normals, m")),
                (("--outliers",), dict(type=float, default=0.0, help="fraction of uniform outliers")),
@@ -24,8 +24,8 @@ ARGS = {
                           help="one or more models (.gm files, stdlib:NAME, or a mesh file (STL/OBJ/PLY/OFF) as a "
                                "rigid template), then the cloud (PLY, PCD, XYZ/PTS/CSV, LAS/LAZ or E57)")),
             (("-o",), dict(dest="outdir", type=Path, default=Path("out"), help="output folder")),
-            (("--set",), dict(_LIST, help="fix NAME=VALUE")),
-            (("--bound",), dict(_LIST, help="search NAME=LO..HI")),
+            (("--set",), dict(_LIST, metavar="NAME=VALUE", help="fix a parameter")),
+            (("--bound",), dict(_LIST, metavar="NAME=LO..HI", help="search a parameter within these bounds")),
             (("--noise",), dict(default="auto", help="noise level EPS (m) or auto")),
             (("--instances",), dict(default="1", help="N or auto")),
             (("--roi",), dict(default=None, help="xmin,ymin,zmin,xmax,ymax,zmax")),
@@ -37,7 +37,7 @@ ARGS = {
                                   "step,gltf,ifc,jsonld,deviation,html or all (see genfit export)")),
             (("--up",), dict(default=None, help="the scan's vertical: auto (gravity from its dominant plane) or "
                              "X,Y,Z; default +z")),
-            (("--exclude",), dict(_LIST, help="a result.json whose fitted parts' inliers are taken out first")),
+            (("--exclude",), dict(_LIST, metavar="RESULT", help="a result.json whose fitted parts' inliers are taken out first")),
             (("--metric",), dict(default="data-to-model", help="data-to-model (paper 1's robust objective) or "
                                  "model-to-data (paper 2: from the template's samples to the region)")),
             (("--roi-points",), dict(default=None, help="the region of interest: a file of point indices (one per "
@@ -48,10 +48,10 @@ ARGS = {
                                     "coordinates (STL has none; default 1mm)"))],
     "landscape": [("args", dict(nargs="+", metavar="MODEL CLOUD", help="the model and the cloud of the fit")),
                   (("--result",), dict(required=True, help="the fit's result.json")),
-                  (("--param",), dict(action="append", required=True,
+                  (("--param",), dict(action="append", required=True, metavar="NAME",
                                       help="a free parameter (NAME or NAME[K]); twice for a map")),
                   (("--span",), dict(type=float, default=10.0,
-                                     help="half-range in standard errors (or 5%% of the bounds)")),
+                                     help="half-range in standard errors (or 5% of the bounds)")),
                   (("--steps",), dict(type=int, default=41, help="samples per axis")),
                   (("-o",), dict(dest="out", type=Path, default=Path("landscape.png"),
                                  help="the PNG (values go beside it as .json)")),
@@ -65,7 +65,7 @@ ARGS = {
                (("--cloud",), dict(default=None, help="the scan, when it is no longer where result.json says "
                                    "(deviation, html)")),
                (("--base-iri",), dict(default=None, help="IRI prefix of the JSON-LD resources")),
-               (("--ns",), dict(_LIST, help="PREFIX=IRI: a JSON-LD namespace (crm, crmdig, prov, genfit)"))],
+               (("--ns",), dict(_LIST, metavar="PREFIX=IRI", help="a JSON-LD namespace (crm, crmdig, prov, genfit)"))],
     "denoise": [("cloud", dict(metavar="CLOUD", help="a point cloud (any format genfit reads)")),
                 (("-o",), dict(dest="output", type=Path, required=True, help="output cloud (.ply or .xyz)")),
                 (("--iterations",), dict(type=int, default=4, help="passes of the weighted median filter")),
@@ -115,10 +115,21 @@ def top_parser(commands) -> argparse.ArgumentParser:
     return p
 
 
+class _Defaults(argparse.HelpFormatter):
+    """Each option's help with its default, where it has one worth saying."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.option_strings and action.default not in (None, [], False, argparse.SUPPRESS):
+            text += f" [default: {action.default}]"
+        return text.replace("%", "%%")
+
+
 def command_parser(name: str, doc: str) -> argparse.ArgumentParser:
     """The parser of one command's arguments (ARGS[name]); doc: its description."""
     usage = {"fit": "genfit fit MODEL... CLOUD [options]", "landscape": "genfit landscape MODEL CLOUD [options]"}
-    p = argparse.ArgumentParser(prog=f"genfit {name}", description=" ".join(doc.split()), usage=usage.get(name))
+    p = argparse.ArgumentParser(prog=f"genfit {name}", description=" ".join(doc.split()), usage=usage.get(name),
+                                formatter_class=_Defaults)
     for flags, kw in ARGS[name]:
         if isinstance(flags, str):
             p.add_argument(flags, **kw)
