@@ -234,7 +234,9 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
     n_read = len(pts)
     # a finite sum has no NaN or infinity in it (2M points: 5 ms, where the test of every value
     # and the copy took 0.1 s); else, or on overflow, every row is tested
-    finite = np.ones(n_read, bool) if np.isfinite(np.sum(pts)) else np.isfinite(pts).all(axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflowing sum is not the user's concern
+        total = np.sum(pts)
+    finite = np.ones(n_read, bool) if np.isfinite(total) else np.isfinite(pts).all(axis=1)
     if not finite.all():
         pts = pts[finite]
     if len(pts) == 0:

@@ -2,6 +2,7 @@
 result.json and model.step written atomically and read back."""
 import json
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -39,7 +40,9 @@ def test_non_finite_rows_are_dropped_and_counted(tmp_path):
     huge[:, 0] = 1e308  # finite, their sum is not
     for name, cloud, kept in (("bad.ply", bad, np.setdiff1d(np.arange(100), [5, 7, 9])), ("huge.ply", huge, np.arange(100))):
         write_cloud(tmp_path / name, cloud)
-        c = read_cloud(str(tmp_path / name))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy's overflow or invalid-value warning would reach the terminal
+            c = read_cloud(str(tmp_path / name))
         np.testing.assert_array_equal(c.points, cloud[kept])
         assert (c.n_read, c.n_dropped) == (100, 100 - len(kept))
         assert c.sha256 == hashlib.sha256((tmp_path / name).read_bytes()).hexdigest()
