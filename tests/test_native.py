@@ -72,12 +72,14 @@ def test_native_values_equal_the_xla_objective(model):
         v0, g0 = xla(lambda: obj.value_and_grad(th[0], rel, sigma ** 2, 3.0))
         assert abs(v - v0) <= 1e-12 * abs(v0)
         np.testing.assert_allclose(g, g0, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(g0).max()))
+        free = ~pb.spec.integrality() & (hi > lo)  # the polish's: the free components' differences alone
+        vf, gf = obj.value_and_grad(th[0], rel, sigma ** 2, 3.0, free=free)
+        assert vf == v and np.array_equal(gf[free], g[free]) and not gf[~free].any()
         # the squared distances' gradients by central differences of the native kernel, against
         # JAX's forward mode run eagerly, and that against the jitted forward mode that the
         # curvature and the standard errors sum (a stairway's were 0 for a third of the points
         # near it: see compiler.lower.min_rows)
         jvp = jax.jit(lambda q, b: jax.jvp(lambda r: pb.sqdistance(r, P), (q,), (b,))[1])
-        free = ~pb.spec.integrality() & (hi > lo)
         basis = np.eye(len(lo))[free]
         for t in th[:2]:
             u0 = np.asarray(pb.sqdistance(jnp.asarray(t), P))

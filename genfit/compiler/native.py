@@ -304,18 +304,22 @@ class Native:
             D[c] = self.sqdistances(rows[c], points, (tab[c:c + 1], extra[c:c + 1]))
         return D[0], (D[1:k + 1] - D[k + 1:]) / (2 * h)
 
-    def value_and_grad(self, theta, points, s2, rho=0.0, h: float = 1e-6):
+    def value_and_grad(self, theta, points, s2, rho=0.0, h: float = 1e-6, free=None):
         """(F, dF/dtheta) in float64, the gradient by central differences of step h (m, rad): one
-        call for the 2 dim + 1 candidates. (The objective is smooth on the scale of sigma, >= 1 mm
-        here: the differences' error is ~1e-9 of the gradient at the noise level.) None where the
-        kernel is not available."""
+        call for the 2 k + 1 candidates, k the components in `free` (a (dim,) mask; None: all),
+        the others' derivatives 0 (the polish's integers and pinned ranges: 13 -> 11 candidates
+        for a column row). (The objective is smooth on the scale of sigma, >= 1 mm here: the
+        differences' error is ~1e-9 of the gradient at the noise level.) None where the kernel
+        is not available."""
         theta = np.asarray(theta, float)
-        e = np.eye(len(theta)) * h
+        idx = np.arange(len(theta)) if free is None else np.flatnonzero(free)
+        e = np.eye(len(theta))[idx] * h
         v = self.values(np.vstack([theta[None], theta + e, theta - e]), points, s2, rho, double=True)
         if v is None:
             return None
-        k = len(theta)
-        return float(v[0]), (v[1:k + 1] - v[k + 1:]) / (2 * h)
+        k, g = len(idx), np.zeros(len(theta))
+        g[idx] = (v[1:k + 1] - v[k + 1:]) / (2 * h)
+        return float(v[0]), g
 
 
 _LOADED: dict[str, object] = {}

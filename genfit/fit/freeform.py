@@ -62,7 +62,7 @@ class ModelToData:
         batch = np.concatenate([thetas, np.repeat(thetas[:1], k - len(thetas), axis=0)])
         return np.asarray(self._batch(batch, p, m, self.consts))[:len(thetas)]
 
-    def value_and_grad(self, theta, points, s2=0.0, rho=0.0, size: int = 0):
+    def value_and_grad(self, theta, points, s2=0.0, rho=0.0, size: int = 0, free=None):
         p, m = _pad(np.asarray(points, float))
         t = jnp.asarray(theta, float)
         return self._value(t, p, m, self.consts), self._grad(t, p, m, self.consts)

@@ -219,7 +219,7 @@ class _WarmRobust:
     def values(self, thetas, points, s2, rho=0.0, single: bool = False):
         return np.array([float(self.value(t, points, s2)) for t in thetas])
 
-    def value_and_grad(self, theta, points, s2, rho=0.0, size=0):
+    def value_and_grad(self, theta, points, s2, rho=0.0, size=0, free=None):
         return self._vg(jnp.asarray(theta, float), points, self.uv, s2, self.w)
 
 

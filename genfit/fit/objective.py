@@ -69,7 +69,7 @@ def _pad_to(points, m: int):
 @dataclass
 class Objective:
     """value(theta, points, s2, rho), values(thetas (S, dim), points, s2, rho) -> (S,),
-    value_and_grad(theta, points, s2, rho); rho: background density of the area prior (see
+    value_and_grad(theta, points, s2, rho, free); rho: background density of the area prior (see
     make_objective).
 
     The sums over points run over blocks of a few fixed sizes (`blocks`), the terms of theta
@@ -131,9 +131,11 @@ class Objective:
                               float)[:len(thetas)]
         return np.asarray(self._batch(batch, p, s2, w, rho))[:len(thetas)]
 
-    def value_and_grad(self, theta, points, s2, rho=0.0):
+    def value_and_grad(self, theta, points, s2, rho=0.0, free=None):
+        """(F, dF/dtheta); free: a (dim,) mask of the components the caller reads (the native
+        kernel differences those alone, the others 0; XLA's gradient has them all)."""
         nat = self._nat()
-        out = nat.value_and_grad(theta, points, s2, rho) if nat is not None else None
+        out = nat.value_and_grad(theta, points, s2, rho, free=free) if nat is not None else None
         if out is not None:
             return out
         g = sum(np.asarray(v, float) for v in self._shares(self._block_grad, theta, points, s2, rho))

@@ -19,7 +19,7 @@ def polish(obj: Objective, theta: np.ndarray, points: np.ndarray, s2: float, lo:
     def fg(u):
         x = base.copy()
         x[free] = lo[free] + u * scale
-        v, g = obj.value_and_grad(x, points, s2, rho)
+        v, g = obj.value_and_grad(x, points, s2, rho, free=free)
         g = np.asarray(g)[free] * scale
         return float(v), np.where(np.isfinite(g), g, 0.0)
 

@@ -40,7 +40,7 @@ def _calls(problem: FitProblem, obj: Objective, lo, hi, integ, n_sub: int, s2: f
     for size in sorted({block_size(n_sub), BLOCKS[-1]}):  # the harmonic polishes' subsample, the near sets
         pts = big[:size]
         yield lambda pts=pts: obj.value(theta, pts, s2, rho)
-        yield lambda pts=pts: obj.value_and_grad(theta, pts, s2, rho)
+        yield lambda pts=pts: obj.value_and_grad(theta, pts, s2, rho, free=free)
     yield lambda: distances(problem, theta, big)  # the native kernel's, else XLA's sqdistance
     if native_of(problem) is None:
         yield lambda: over_blocks(lambda q: problem.distance(theta, q), big)
