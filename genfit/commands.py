@@ -254,6 +254,7 @@ def _summary(result, outdir: Path, written=()) -> None:
     from rich.table import Table
     con = Console()
     o = result.objective
+    fixed = (result.model or {}).get("fixed", {})
     con.print(f"[bold]{result.model['name']}[/] on {result.cloud['path']} ({result.cloud['points']} points): "
               f"{len(result.instances)} instance(s); noise {o['noise'] * 1000:.2f} mm ({o['noise_source'].split(' (')[0]}); "
               f"{result.timing['total_s']:.1f} s")
@@ -265,7 +266,9 @@ def _summary(result, outdir: Path, written=()) -> None:
         for k, v in inst.params.items():
             se = inst.stderr.get(k)
             fmt = (lambda x: "-" if x is None else f"{x:.6g}")
-            if isinstance(v, list):
+            if k in fixed:  # --set or not a fit variable: no error of its own (result.json's 0)
+                t.add_row(k, ", ".join(fmt(x) for x in v) if isinstance(v, list) else fmt(v), "set")
+            elif isinstance(v, list):
                 t.add_row(k, ", ".join(fmt(x) for x in v), ", ".join(fmt(x) for x in se) if isinstance(se, list) else "")
             else:
                 t.add_row(k, fmt(v), fmt(se) if not isinstance(se, list) else "")

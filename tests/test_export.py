@@ -30,6 +30,20 @@ def row_fit(tmp_path_factory):
     return d / "out", json.loads((d / "out" / "result.json").read_text())
 
 
+def test_terminal_table_marks_set_parameters(row_fit, capsys):
+    """The summary's std. error column says `set` for a --set parameter (result.json's 0 is no
+    measured error) and gives the fitted ones their numbers."""
+    from genfit.commands import _summary
+    from genfit.result import load_result
+    out, res = row_fit
+    _summary(load_result(str(out / "result.json")), out)
+    rows = {ln.split("│")[1].strip(): [c.strip() for c in ln.split("│")[2:4]]
+            for ln in capsys.readouterr().out.splitlines() if ln.count("│") == 4}
+    assert rows["base"] == ["0", "set"] and rows["height"] == ["4", "set"]
+    assert float(rows["radius"][1]) == pytest.approx(res["instances"][0]["stderr"]["radius"], rel=1e-5)
+    assert rows["count"] == ["4", "0"]
+
+
 def _close(a, b, rel=1e-9):
     return abs(a - b) <= rel * max(1.0, abs(b))
 
@@ -176,6 +190,7 @@ def test_html_report_renders_model_and_legend(row_fit, tmp_path):
     page = (out / "report.html").read_text()
     assert "<script src" not in page and "http://" not in page.split("<script>")[0]  # self-contained
     assert "ColumnRow_0" in page and "radius" in page
+    assert "<tr><td>base</td><td>0</td><td>set</td></tr>" in page  # a --set parameter: no error of its own
     shot = tmp_path / "shot.png"
     r = subprocess.run([_browser(), "--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
                         "--disable-gpu-sandbox", "--disable-background-networking", "--disable-component-update",

@@ -52,6 +52,7 @@ def _meshes(result: FitResult, plane_size: float, centre: np.ndarray) -> list[di
 
 def _table(result: FitResult) -> str:
     rows = []
+    fixed = (result.model or {}).get("fixed", {})  # --set: no error of its own
     for inst in result.instances:
         rows.append(f"<tr class=inst><th colspan=3>{html.escape(inst.id)}: {inst.inliers} inliers, "
                     f"rms {inst.rms * 1000 if inst.rms is not None else float('nan'):.2f} mm</th></tr>")
@@ -59,7 +60,7 @@ def _table(result: FitResult) -> str:
             se = inst.stderr.get(k)
             fmt = lambda x: "-" if x is None else f"{x:.6g}"  # noqa: E731
             vs = ", ".join(fmt(x) for x in v) if isinstance(v, list) else fmt(v)
-            ss = ", ".join(fmt(x) for x in se) if isinstance(se, list) else fmt(se)
+            ss = "set" if k in fixed else ", ".join(fmt(x) for x in se) if isinstance(se, list) else fmt(se)
             rows.append(f"<tr><td>{html.escape(k)}</td><td>{vs}</td><td>{ss}</td></tr>")
     return "<table><tr><th>parameter</th><th>value</th><th>std. error</th></tr>" + "".join(rows) + "</table>"
 
