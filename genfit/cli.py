@@ -100,6 +100,9 @@ def _run(fn):
     except MemoryError:
         _err("error: out of memory; try a smaller cloud or --roi")
         raise _Exit(1)
+    except OSError as e:  # the file system refused a read or write no reader or writer turned into an InputError
+        _err(f"{e.filename}: error: {e.strerror or e}" if e.filename else f"error: {e}")
+        raise _Exit(1)
 
 
 def models(a):
@@ -124,6 +127,11 @@ def check(a):
     _run(body)
 
 
+def _seed(seed: int) -> None:
+    if seed < 0:  # numpy's generators take none below 0
+        raise UsageError("must be a non-negative integer", field="--seed")
+
+
 def sample(a):
     """Write a synthetic scan of one model instance."""
     model, set_, n, noise, outliers, seed, output = a.model, a.set, a.n, a.noise, a.outliers, a.seed, a.output
@@ -140,6 +148,7 @@ def sample(a):
             raise UsageError("must be in [0, 1)", field="--outliers")
         if noise < 0:
             raise UsageError("must be >= 0", field="--noise")
+        _seed(seed)
         prog = load_model(model)
         sets, _ = _settings(prog, set_, [])
         from genfit.diagnostics import ModelError
@@ -173,8 +182,9 @@ def fit(a):
         args = a.args
         if len(args) < 2:
             raise UsageError("expected MODEL... CLOUD: at least one model, then the cloud", field="fit")
+        _seed(a.seed)
         from genfit.export.run import parse_formats
-        fmts = [f for f in parse_formats(a.formats) if not (a.no_step and f == "step")]
+        fmts = [f for f in parse_formats(a.formats, "--formats") if not (a.no_step and f == "step")]
         fit_command(args[:-1], args[-1], a.outdir, a.set, a.bound, a.noise, a.instances, a.roi, a.objective, a.seed,
                     a.json, fmts, _settings, _roi, _parse_values, a.exclude, a.up, metric=a.metric,
                     roi_points=a.roi_points, template_samples=a.template_samples, mesh_unit=a.mesh_unit)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import sys
 import threading
 import time
@@ -83,6 +84,7 @@ def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noi
                          hint="leave --instances out, or fit the winner again with --instances")
     from genfit.frame import parse_up
     up_v = parse_up(up)
+    _check_outdir(Path(outdir))  # before the fit, not after it
     programs = [load_model(m, _mesh_unit(mesh_unit)) for m in models]
     given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
@@ -133,8 +135,6 @@ def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noi
         model, result, problem = fits[0]
     result.timing["wall_s"] = time.perf_counter() - t0
     outdir = Path(outdir)
-    if outdir.exists() and not outdir.is_dir():
-        raise UsageError("exists and is not a folder", field=f"-o {outdir}")
     written = []
     if formats:
         from genfit.export.run import export_result
@@ -146,6 +146,26 @@ def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noi
         sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
     else:
         _summary(result, outdir, [p.name for p in written])
+
+
+def _check_outdir(outdir: Path) -> None:
+    """-o: a folder, or one that can be made, where a file can be written (tried with a temporary
+    file in it or its nearest existing parent, removed at once: permission bits do not tell root's
+    or a read-only file system's answer). Nothing is created here."""
+    import tempfile
+    if outdir.exists() and not outdir.is_dir():
+        raise UsageError("exists and is not a folder", field=f"-o {outdir}")
+    probe = outdir.absolute()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise UsageError(f"cannot be made: {probe} is not a folder", field=f"-o {outdir}")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".genfit-probe-", dir=probe)
+    except OSError as e:
+        raise UsageError(f"cannot write in {probe}: {e.strerror or e}", field=f"-o {outdir}") from None
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def _mesh_unit(value: str) -> float:

@@ -68,16 +68,21 @@ def publish(tmp: str, path: Path) -> None:
 @contextmanager
 def atomic_output(path: Path, suffix: str = ".tmp"):
     """Yield a temporary path in path's folder for a writer that wants a file name (OCCT's);
-    on success it replaces `path` in one step, on failure it is removed: never a half-written file."""
+    on success it replaces `path` in one step, on failure it is removed: never a half-written file.
+    The file system's refusals (no such folder, permission, a full disk) are InputErrors naming
+    `path`, not the temporary file."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+        os.close(fd)
         yield tmp
         publish(tmp, path)
+    except OSError as e:
+        raise InputError(f"cannot write: {e.strerror or e}", file=str(path)) from None
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
 
 

@@ -3,6 +3,7 @@ result.json and model.step written atomically and read back."""
 import json
 import re
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,6 +92,31 @@ def test_usage_errors_exit_2(tmp_path, good_ply):
     assert r.returncode == 2 and "unit mismatch" in r.stderr
     r = run_cli("fit", "stdlib:sphere", path, "-o", tmp_path / "o", "--bound", "radius=2..1")
     assert r.returncode == 2 and "reversed" in r.stderr
+    r = run_cli("fit", "stdlib:sphere", path, "-o", tmp_path / "o", "--seed", "-3")
+    assert r.returncode == 2 and "--seed: error: must be a non-negative integer" in r.stderr
+    r = run_cli("fit", "stdlib:sphere", path, "-o", tmp_path / "o", "--formats", "dxf")
+    assert r.returncode == 2 and "--formats: error: unknown format 'dxf'" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_unwritable_output_is_refused_before_the_fit(tmp_path, good_ply):
+    """-o is tried before the cloud is read (a fit's work is not thrown away at the end), and a
+    write the file system refuses names the file the user asked for, not a temporary one."""
+    from genfit.result import write_atomic
+    path, _ = good_ply
+    (tmp_path / "afile").write_text("x")
+    for out, msg in ((tmp_path / "afile", "exists and is not a folder"),
+                     (tmp_path / "afile" / "sub", f"cannot be made: {tmp_path / 'afile'} is not a folder"),
+                     ("/proc/genfit_out", "cannot write in /proc")):
+        r = run_cli("fit", "stdlib:sphere", path, "-o", out)
+        assert r.returncode == 2 and f"-o {out}: error: {msg}" in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert "fitting" not in r.stderr and "points)" not in r.stdout  # refused before the fit
+    with pytest.raises(InputError, match="cannot write") as e:
+        write_atomic(Path("/proc/genfit_x/result.json"), b"{}")
+    assert e.value.file == "/proc/genfit_x/result.json"
+    r = run_cli("sample", "stdlib:sphere", "--set", "center=0,0,0", "--set", "radius=1", "-n", "100",
+                "-o", "/proc/genfit.ply")
+    assert r.returncode == 1 and "/proc/genfit.ply: error: cannot write" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_command_line_parse(tmp_path):

@@ -14,15 +14,16 @@ from genfit.result import FitResult
 FORMATS = ("step", "gltf", "ifc", "jsonld", "deviation", "html")
 
 
-def parse_formats(text: str) -> list[str]:
+def parse_formats(text: str, field: str = "--to") -> list[str]:
+    """The formats of a comma-separated list (or all); field: the option that gave it, for errors."""
     out = [f.strip().lower() for f in text.split(",") if f.strip()]
     if out == ["all"]:
         return list(FORMATS)
     for f in out:
         if f not in FORMATS:
-            raise UsageError(f"unknown format '{f}'", field="--to", hint="available: " + ", ".join(FORMATS) + " (or all)")
+            raise UsageError(f"unknown format '{f}'", field=field, hint="available: " + ", ".join(FORMATS) + " (or all)")
     if not out:
-        raise UsageError("no format given", field="--to", hint="available: " + ", ".join(FORMATS) + " (or all)")
+        raise UsageError("no format given", field=field, hint="available: " + ", ".join(FORMATS) + " (or all)")
     return out
 
 
