@@ -76,6 +76,11 @@ def test_an_unsupported_end_column_is_pruned_and_a_supported_one_kept():
     truth = np.array([4, 0.0, 0.0, 6.0, 0.0, 0.3])
     kept, none = prune(pb, obj, mv, truth, near, sigma, INLIER_SIGMAS * sigma, lo, hi, integ)
     assert none == [] and np.array_equal(kept, truth)
+    from genfit.fit.support import part_support
+    sup = part_support(pb, truth, near, INLIER_SIGMAS * sigma)  # each part's inliers, every part counted
+    assert len(sup) == len(pb.part_labels) and sup[:4].min() > 1000 and not sup[4:].any()
+    # no point near the model (`--set radius=-1` had crashed the auto stop here): none for every part
+    assert np.array_equal(part_support(pb, truth, near[:0], 0.01), np.zeros(len(pb.part_labels), int))
 
 
 def test_the_halving_move_leaves_the_half_step_trap():

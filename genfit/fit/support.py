@@ -19,6 +19,8 @@ def part_support(problem: FitProblem, theta, points: np.ndarray, t: float) -> np
     """Inliers (within t) of each part, each point counted for its nearest part; on a fixed
     random subsample of SUPPORT_POINTS when there are more (one compiled size, and the shares
     are what the rule compares)."""
+    if len(points) == 0:  # nothing near the model (a --set size far from the data's)
+        return np.zeros(len(problem.part_labels), int)
     if len(points) > SUPPORT_POINTS:
         points = points[np.random.default_rng(0).choice(len(points), SUPPORT_POINTS, replace=False)]
     d2 = over_blocks(lambda q: problem.part_sqdistance(theta, q).T, points)  # (n, n_parts)
