@@ -266,6 +266,10 @@ def _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_sourc
                     "free_parameters": problem.spec.names(),
                     "fixed": {p.name: (p.fixed.tolist() if p.fixed is not None else p.default.tolist())
                               for p in problem.spec.params if not p.free}}
+    from genfit.fit.at_bounds import at_bounds
+    warnings = at_bounds(problem.spec, result.instances)
+    if warnings:
+        result.status["warnings"] = warnings
     return result, problem
 
 
@@ -293,6 +297,8 @@ def _summary(result, outdir: Path, written=()) -> None:
             else:
                 t.add_row(k, fmt(v), fmt(se) if not isinstance(se, list) else "")
         con.print(t)
+    for w in result.status.get("warnings", []):
+        con.print(f"[yellow]warning:[/] {w}", highlight=False)
     if result.ranking:
         t = Table(title="models ranked by F + (k/2) ln N (BIC-like; lowest first)")
         for c in ("rank", "model", "score", "objective F", "k", "inliers"):

@@ -164,3 +164,25 @@ def test_sibling_bounds_narrow_the_sizes_only():
     assert sph.spec.sizes() == [] and sibling_bounds(sph, [np.array([0.0, 0.0, 1.0, 0.5])]) is None
     stairs = compile_problem(load_model("stdlib:stairway"), scan)
     assert [stairs.spec.names()[k] for k in stairs.spec.sizes()] == ["rise", "going", "width"]
+
+
+def test_a_size_at_the_end_of_its_range_is_a_warning():
+    """fit.at_bounds: a column row whose radius ended at the model's 2 m (a scan in millimetres
+    read as metres) is named with the range and the two likely causes; a radius inside its range,
+    a centre (it places the object) and the integer count say nothing."""
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.at_bounds import at_bounds
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    from genfit.result import Instance
+    pb = compile_problem(load_model("stdlib:column_row"), ScanInfo((-20, -10, 0), (20, 10, 8)),
+                         sets=dict(base=[0.0], height=[8.0]))
+    def inst(radius, first=(-20.0, -10.0), count=40):
+        return Instance("ColumnRow_0", dict(count=count, first=list(first), last=[20.0, -7.5], radius=radius,
+                                            base=0.0, height=8.0), {}, 0.0, 100, 0.01, [])
+    assert at_bounds(pb.spec, [inst(0.4)]) == []
+    (w,) = at_bounds(pb.spec, [inst(2.0)])
+    assert w.startswith("ColumnRow_0: radius = 2 m is at the upper end of its range 0.05 .. 2 m")
+    assert "--bound radius=LO..HI" in w and "not in metres" in w
+    (w,) = at_bounds(pb.spec, [inst(0.05)])
+    assert "lower end" in w
