@@ -103,6 +103,13 @@ def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noi
     if up_v is not None:
         cloud, level = _level(cloud, up_v, seed)
     origin = choose_origin(cloud.points)
+    if eps is not None:
+        from genfit.cloud import bbox
+        lo, hi = bbox(cloud.points)
+        diag = float(np.linalg.norm(hi - lo))
+        if eps > 0.1 * diag:  # a unit left out (5 for 5 mm), or the wrong cloud
+            raise UsageError(f"{eps:g} m is more than a tenth of the cloud's extent ({diag:.4g} m diagonal)",
+                             field="--noise", hint="a value without a unit is in metres: 5mm, 2cm")
     noise_source = None
     if eps is None and len(models) > 1:  # one noise level for all candidates: their scores compare
         eps = estimate_noise(cloud.points - np.asarray(origin), np.random.default_rng(seed))

@@ -96,6 +96,9 @@ def test_usage_errors_exit_2(tmp_path, good_ply):
     assert r.returncode == 2 and "--seed: error: must be a non-negative integer" in r.stderr
     r = run_cli("fit", "stdlib:sphere", path, "-o", tmp_path / "o", "--formats", "dxf")
     assert r.returncode == 2 and "--formats: error: unknown format 'dxf'" in r.stderr
+    r = run_cli("fit", "stdlib:sphere", path, "-o", tmp_path / "o", "--noise", "5")  # 5 mm meant; ~8 m diagonal
+    assert r.returncode == 2 and "--noise: error: 5 m is more than a tenth of the cloud's extent" in r.stderr
+    assert "5mm" in r.stderr
     assert not (tmp_path / "o").exists()
 
 
