@@ -4,7 +4,6 @@ where typer 0.29 took ~0.3 s of every command (its import, and pydantic's at the
 any work (the arguments are declared in genfit.cliargs)."""
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -187,7 +186,8 @@ def fit(a):
         fmts = [f for f in parse_formats(a.formats, "--formats") if not (a.no_step and f == "step")]
         fit_command(args[:-1], args[-1], a.outdir, a.set, a.bound, a.noise, a.instances, a.roi, a.objective, a.seed,
                     a.json, fmts, _settings, _roi, _parse_values, a.exclude, a.up, metric=a.metric,
-                    roi_points=a.roi_points, template_samples=a.template_samples, mesh_unit=a.mesh_unit)
+                    roi_points=a.roi_points, template_samples=a.template_samples, mesh_unit=a.mesh_unit,
+                    cloud_unit=a.cloud_unit)
     _run(body)
 
 

@@ -44,7 +44,10 @@ ARGS = {
                                      "line, or .npy) or of the selected points")),
             (("--template-samples",), dict(type=int, default=595,
                                            help="model-to-data: samples on the template (paper 2: 595)")),
-            (("--mesh-unit",), dict(default="1mm", help="a mesh file given as the model: the unit of its "
+            (("--cloud-unit",), dict(default="m", metavar="UNIT", help="the unit of the cloud's coordinates: m, cm, mm, in, ft or "
+                                     "a length (2.54cm); the cloud is scaled to metres, and every value in and "
+                                     "out is in metres")),
+            (("--mesh-unit",), dict(default="1mm", metavar="UNIT", help="a mesh file given as the model: the unit of its "
                                     "coordinates (STL has none; default 1mm)"))],
     "landscape": [("args", dict(nargs="+", metavar="MODEL CLOUD", help="the model and the cloud of the fit")),
                   (("--result",), dict(required=True, help="the fit's result.json")),

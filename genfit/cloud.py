@@ -21,8 +21,8 @@ FORMATS = {".ply": "ply", ".pcd": "pcd", ".xyz": "text", ".pts": "text", ".csv":
 
 @dataclass
 class Cloud:
-    """points : (n, 3) float64, metres, in the file's coordinates minus `offset` (zero unless
-    `recentred`)."""
+    """points : (n, 3) float64, metres, in the file's coordinates times `unit` (metres per unit of
+    the file: --cloud-unit) minus `offset` (zero unless `recentred`)."""
 
     points: np.ndarray
     path: str
@@ -32,11 +32,12 @@ class Cloud:
     n_roi_removed: int = 0
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     meta: dict = field(default_factory=dict)
+    unit: float = 1.0
 
     def info(self) -> dict:
         return {"path": self.path, "sha256": self.sha256, "points": int(len(self.points)),
                 "points_read": self.n_read, "non_finite_dropped": self.n_dropped,
-                "outside_roi": self.n_roi_removed, "offset": list(self.offset)}
+                "outside_roi": self.n_roi_removed, "offset": list(self.offset), "unit_m": self.unit}
 
     def recentred(self, origin) -> "Cloud":
         """The same cloud with `origin` (file coordinates) subtracted; `offset` records it. Where
@@ -50,7 +51,7 @@ class Cloud:
             pts = self.points.view()
             pts.flags.writeable = False
         return Cloud(pts, self.path, self.sha256, self.n_read, self.n_dropped, self.n_roi_removed,
-                     tuple(float(v) for v in origin), dict(self.meta))
+                     tuple(float(v) for v in origin), dict(self.meta), self.unit)
 
 
 RECENTRE_BEYOND = 1000.0  # m: farther than this from the origin, a cloud is fitted about its own centre
@@ -203,9 +204,11 @@ def _short(e: Exception) -> str:
     return (s[0][:160] if s else type(e).__name__)
 
 
-def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarray | None = None) -> Cloud:
+def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarray | None = None,
+               unit: float = 1.0) -> Cloud:
     """Read a cloud file; keep the points of `select` (indices in the file's order) if given; drop
-    non-finite rows; keep points inside roi (xmin,ymin,zmin,xmax,ymax,zmax)."""
+    non-finite rows; scale to metres by `unit` (metres per unit of the file); keep points inside
+    roi (xmin,ymin,zmin,xmax,ymax,zmax, metres)."""
     p = Path(path)
     if p.is_dir():
         raise InputError("is a directory, not a point cloud", file=path)
@@ -242,6 +245,8 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
     if len(pts) == 0:
         what = f"all {n_read} points are NaN or infinite" if n_read else "the file holds no points"
         raise InputError(f"no usable points: {what}", file=path)
+    if unit != 1.0:
+        pts = pts * unit
     n_roi = 0
     if roi is not None:
         lo, hi = np.asarray(roi[:3], float), np.asarray(roi[3:], float)
@@ -253,7 +258,7 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
         n_roi = int((~inside).sum())
         pts = pts[inside]
     return Cloud(np.ascontiguousarray(pts), str(path), digest.result(), n_read, int(n_read - np.count_nonzero(finite)),
-                 n_roi)
+                 n_roi, unit=float(unit))
 
 
 LOCAL_NOISE_POINTS = 500_000  # above this, neighbourhoods are searched in blocks (estimate_noise)

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import os
 import sys
 import threading
 import time
@@ -11,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from genfit.diagnostics import InputError, UsageError
+from genfit.inputs import check_outdir, length_unit, read_region
 from genfit.result import save_result
 
 
@@ -29,7 +29,7 @@ RANKING_RULE = ("score = F + (k/2) ln N: BIC with the robust objective F (all N 
 
 def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
                 as_json, formats, settings_fn, roi_fn, values_fn, exclude=(), up=None, metric="data-to-model",
-                roi_points=None, template_samples=595, mesh_unit="1mm") -> None:
+                roi_points=None, template_samples=595, mesh_unit="1mm", cloud_unit="m") -> None:
     """Fit one model, or several (model selection: each fitted, ranked by RANKING_RULE, the winner's
     result written with `ranking`). The CAD exporters get ready in a worker process from the start
     (export.worker): on a 200k-point row the fit ends before build123d's import does, and this
@@ -39,12 +39,12 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     with Prepared(formats).start() as prepared:
         _fit_and_write(prepared, models, cloud_path, outdir, sets, bounds, noise, instances, roi, objective, seed,
                        as_json, formats, settings_fn, roi_fn, values_fn, exclude, up, metric, roi_points,
-                       template_samples, mesh_unit)
+                       template_samples, mesh_unit, cloud_unit)
 
 
 def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
                    as_json, formats, settings_fn, roi_fn, values_fn, exclude, up, metric, roi_points,
-                   template_samples, mesh_unit) -> None:
+                   template_samples, mesh_unit, cloud_unit="m") -> None:
     import math
 
     import numpy as np
@@ -84,11 +84,11 @@ def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noi
                          hint="leave --instances out, or fit the winner again with --instances")
     from genfit.frame import parse_up
     up_v = parse_up(up)
-    _check_outdir(Path(outdir))  # before the fit, not after it
+    check_outdir(Path(outdir))  # before the fit, not after it
     programs = [load_model(m, _mesh_unit(mesh_unit)) for m in models]
     given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
     region = roi_fn(roi)
-    cloud, selection = read_region(cloud_path, region, roi_points)
+    cloud, selection = read_region(cloud_path, region, roi_points, length_unit(cloud_unit, "--cloud-unit"))
     scan_points = cloud.points  # the whole region, for the deviation and the report
     from genfit.exclude import explained
     excluded = []
@@ -155,53 +155,8 @@ def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noi
         _summary(result, outdir, [p.name for p in written])
 
 
-def _check_outdir(outdir: Path) -> None:
-    """-o: a folder, or one that can be made, where a file can be written (tried with a temporary
-    file in it or its nearest existing parent, removed at once: permission bits do not tell root's
-    or a read-only file system's answer). Nothing is created here."""
-    import tempfile
-    if outdir.exists() and not outdir.is_dir():
-        raise UsageError("exists and is not a folder", field=f"-o {outdir}")
-    probe = outdir.absolute()
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir():
-        raise UsageError(f"cannot be made: {probe} is not a folder", field=f"-o {outdir}")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=".genfit-probe-", dir=probe)
-    except OSError as e:
-        raise UsageError(f"cannot write in {probe}: {e.strerror or e}", field=f"-o {outdir}") from None
-    os.close(fd)
-    os.unlink(tmp)
-
-
 def _mesh_unit(value: str) -> float:
-    """--mesh-unit (e.g. 1mm, 2.54cm, 1m) checked, in metres."""
-    from genfit.genmodel.units import parse_quantity
-    try:
-        v, dim = parse_quantity(value.strip())
-    except (ValueError, KeyError):
-        raise UsageError(f"'{value}' is not a length", field="--mesh-unit", hint="e.g. 1mm, 1cm, 1m") from None
-    from genfit.genmodel.units import LENGTH
-    if dim != LENGTH or not v > 0:
-        raise UsageError(f"'{value}' is not a positive length", field="--mesh-unit", hint="e.g. 1mm, 1cm, 1m")
-    return v
-
-
-def read_region(cloud_path, region, roi_points):
-    """The cloud cut to --roi (a box) and --roi-points (a selection, see genfit.roi); returns the
-    cloud and a record of the selection for result.json (None without one)."""
-    from genfit.cloud import file_sha256, read_cloud
-    if not roi_points:
-        return read_cloud(cloud_path, region), None
-    from genfit.roi import read_selection
-    kind, values = read_selection(roi_points)
-    if kind == "indices":
-        cloud = read_cloud(cloud_path, region, select=values)
-    else:  # the selected points themselves are the data
-        cloud = read_cloud(roi_points, region)
-    return cloud, {"file": str(roi_points), "sha256": file_sha256(Path(roi_points)), "kind": kind,
-                   "points": int(len(cloud.points))}
+    return length_unit(value, "--mesh-unit")
 
 
 def _level(cloud, up, seed):
@@ -340,7 +295,8 @@ def landscape_command(model, cloud_path, result_path, params, span, steps, out, 
         raise UsageError(f"result.json has {len(res.instances)} instance(s)", field="--instance")
     st = res.settings or {}
     sel = roi_points or (st.get("roi_points") or {}).get("file")
-    cloud, _ = read_region(cloud_path, tuple(st["roi"]) if st.get("roi") else None, sel)
+    cloud, _ = read_region(cloud_path, tuple(st["roi"]) if st.get("roi") else None, sel,
+                           float(res.cloud.get("unit_m", 1.0)))
     if st.get("exclude"):
         from genfit.exclude import explained
         for ex in st["exclude"]:

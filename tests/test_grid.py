@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import fit_points, scan_of
+from conftest import scan_of
 
 from genfit.compiler.lower import compile_problem
 import genfit.fit.grid as grid_module

@@ -5,7 +5,7 @@ import re
 import numpy as np
 import pytest
 
-from conftest import fit_points, run_cli, scan_of
+from conftest import run_cli, scan_of
 
 
 def test_auto_finds_two_spheres_and_stops():

@@ -287,3 +287,34 @@ def test_kernel_cache_and_no_cache(tmp_path, good_ply, monkeypatch):
     a = json.loads((tmp_path / "a" / "result.json").read_text())["instances"][0]["params"]
     b = json.loads((tmp_path / "b" / "result.json").read_text())["instances"][0]["params"]
     assert a == b
+
+
+def test_cloud_in_millimetres_is_fitted_in_metres(tmp_path):
+    """--cloud-unit mm: the cloud is scaled to metres on reading, so the model's metre ranges
+    hold; result.json says the unit; the deviation cloud lies on the scan in its own unit (and
+    `genfit export` reads the scan again with it); a unit that is no length is exit 2."""
+    from plyfile import PlyData
+    from conftest import scan_of
+    from genfit.inputs import length_unit
+    from genfit.writers import write_cloud
+    assert [length_unit(u, "--cloud-unit") for u in ("m", "mm", "cm", "in", "ft", "2.54cm")] == \
+        pytest.approx([1.0, 1e-3, 1e-2, 0.0254, 0.3048, 0.0254])
+    pts = scan_of("stdlib:sphere", dict(center=[0.2, -0.1, 0.3], radius=[0.5]), 3000, 0.002, 0.0, 1)
+    write_cloud(tmp_path / "mm.ply", pts * 1000)
+    r = run_cli("fit", "stdlib:sphere", tmp_path / "mm.ply", "--cloud-unit", "mm", "--noise", "2mm",
+                "-o", tmp_path / "o", "--formats", "deviation", "--seed", "0")
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "o" / "result.json").read_text())
+    inst = res["instances"][0]
+    assert res["cloud"]["unit_m"] == 0.001 and "warnings" not in res["status"]
+    assert abs(inst["params"]["radius"] - 0.5) < 2e-3
+    np.testing.assert_allclose(inst["params"]["center"], [0.2, -0.1, 0.3], atol=2e-3)
+    v = PlyData.read(str(tmp_path / "o" / "deviation.ply"))["vertex"]
+    np.testing.assert_allclose(np.c_[v["x"], v["y"], v["z"]], pts * 1000, atol=1e-6)  # on the scan, in mm
+    assert np.median(np.abs(v["deviation"])) < 5e-3                                     # metres
+    r = run_cli("export", tmp_path / "o" / "result.json", "--to", "deviation", "-o", tmp_path / "e")
+    assert r.returncode == 0, r.stderr
+    again = json.loads((tmp_path / "e" / "deviation.json").read_text())
+    assert again == json.loads((tmp_path / "o" / "deviation.json").read_text())
+    r = run_cli("fit", "stdlib:sphere", tmp_path / "mm.ply", "--cloud-unit", "3deg", "-o", tmp_path / "x")
+    assert r.returncode == 2 and "--cloud-unit: error: '3deg' is not a positive length" in r.stderr

@@ -91,19 +91,21 @@ def deviation_summary(result: FitResult, dev: np.ndarray, which: np.ndarray) -> 
 
 def write_deviation(result: FitResult, points: np.ndarray, dev: np.ndarray, which: np.ndarray,
                     outdir: Path) -> tuple[Path, Path]:
-    """deviation.ply (x, y, z float64; deviation float32 in m; part int32, -1 none) and
-    deviation.json (the summary); dev, which from `signed_deviation`. CloudCompare shows
-    `deviation` as a scalar field."""
+    """deviation.ply (x, y, z float64 in the scan file's own unit, so it lies on the scan;
+    deviation float32 in m; part int32, -1 none) and deviation.json (the summary); points in
+    metres, dev, which from `signed_deviation`. CloudCompare shows `deviation` as a scalar field."""
     import io
 
     from plyfile import PlyData, PlyElement
     arr = np.empty(len(points), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"), ("deviation", "f4"), ("part", "i4")])
+    unit = float(result.cloud.get("unit_m", 1.0))  # --cloud-unit: metres per unit of the file
     for i, c in enumerate("xyz"):
-        arr[c] = points[:, i]
+        arr[c] = points[:, i] / unit
     arr["deviation"], arr["part"] = dev, which
     buf = io.BytesIO()
     ply = PlyData([PlyElement.describe(arr, "vertex")], text=False,
                   comments=["genfit deviation: signed distance to the nearest fitted part (m)",
+                            f"x y z: the scan's own coordinates ({unit:g} m per unit)",
                             "part: index into the parts of deviation.json, -1 none"])
     ply.write(buf)
     outdir = Path(outdir)

@@ -36,7 +36,7 @@ def _scan_points(result: FitResult, cloud: str | None):
         raise InputError("the scan this result was fitted to is not there; the deviation and the report need it",
                          file=str(path), hint="pass it with --cloud PATH")
     roi = result.settings.get("roi")
-    c = read_cloud(str(path), tuple(roi) if roi else None)
+    c = read_cloud(str(path), tuple(roi) if roi else None, unit=float(result.cloud.get("unit_m", 1.0)))
     want = result.cloud.get("sha256")
     if want and c.sha256 != want:
         raise InputError(f"is not the scan of this result (sha256 {c.sha256[:12]}... against {want[:12]}...)",

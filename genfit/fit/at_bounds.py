@@ -29,7 +29,8 @@ def at_bounds(spec: ParamSpec, instances) -> list[str]:
             unit = " m" if p.type == "length" else ""
             out.append(f"{inst.id}: {p.name} = {_g(v)}{unit} is at the {end} end of its range "
                        f"{_g(lo)} .. {_g(hi)}{unit}: the object may lie outside the model's range "
-                       f"(widen it with --bound {p.name}=LO..HI), or the cloud is not in metres")
+                       f"(widen it with --bound {p.name}=LO..HI), or the cloud is not in metres "
+                       f"(--cloud-unit mm, cm, in ...)")
     return out
 
 
