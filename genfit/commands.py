@@ -93,7 +93,7 @@ def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noi
     from genfit.exclude import explained
     excluded = []
     for ex in exclude:
-        mask, summary = explained(cloud.points, ex)
+        mask, summary = explained(cloud.points, ex, cloud)
         if mask.all():
             raise InputError(f"--exclude {ex} explains every point of the cloud: nothing is left to fit",
                              file=cloud_path)

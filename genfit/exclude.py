@@ -12,12 +12,18 @@ import numpy as np
 from genfit.diagnostics import InputError
 
 
-def explained(points: np.ndarray, result_path: str) -> tuple[np.ndarray, dict]:
-    """Boolean mask of the points within the earlier fit's inlier threshold, and a summary."""
+def explained(points: np.ndarray, result_path: str, cloud=None) -> tuple[np.ndarray, dict]:
+    """Boolean mask of the points within the earlier fit's inlier threshold, and a summary.
+    cloud: the scan `points` come from (genfit.cloud.Cloud); where the earlier fit read the same
+    file in another --cloud-unit, its parts would sit at the wrong scale: an InputError."""
     from genfit.compiler.canonical import from_json
     from genfit.compiler.sdf import kernel
     from genfit.result import load_result
     res = load_result(result_path)
+    was = float((res.cloud or {}).get("unit_m", 1.0))
+    if cloud is not None and (res.cloud or {}).get("sha256") == cloud.sha256 and abs(was - cloud.unit) > 1e-12 * was:
+        raise InputError(f"was fitted to this scan read in units of {was:g} m; this fit reads it in units of "
+                         f"{cloud.unit:g} m", file=result_path, hint="give both fits the same --cloud-unit")
     thr = (res.objective or {}).get("inlier_threshold")
     if not isinstance(thr, (int, float)) or not thr > 0:
         raise InputError("result.json has no objective.inlier_threshold", file=result_path)

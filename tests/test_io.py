@@ -318,3 +318,8 @@ def test_cloud_in_millimetres_is_fitted_in_metres(tmp_path):
     assert again == json.loads((tmp_path / "o" / "deviation.json").read_text())
     r = run_cli("fit", "stdlib:sphere", tmp_path / "mm.ply", "--cloud-unit", "3deg", "-o", tmp_path / "x")
     assert r.returncode == 2 and "--cloud-unit: error: '3deg' is not a positive length" in r.stderr
+    # the same scan, the millimetre fit excluded, read without the unit: its parts are metres
+    r = run_cli("fit", "stdlib:sphere", tmp_path / "mm.ply", "--exclude", tmp_path / "o" / "result.json",
+                "-o", tmp_path / "x")
+    assert r.returncode == 1 and "read in units of 0.001 m; this fit reads it in units of 1 m" in r.stderr
+    assert "same --cloud-unit" in r.stderr and not (tmp_path / "x").exists()
