@@ -108,6 +108,25 @@ def test_point_to_mesh_distance_is_exact_on_faces_edges_and_corners():
         path.unlink()
 
 
+def test_candidate_triangles_are_the_first_distinct_owners_of_the_nearest_samples(case):
+    """compiler.mesh.candidates_np: per point, the first K distinct triangles among its QUERY
+    nearest index samples, nearest first, a short row padded with its first; against the
+    definition written out point by point."""
+    from genfit.compiler import mesh
+    kind = mesh.load(str(case[0] / "bracket.stl"), 1e-3)
+    md = mesh.get(kind)
+    rng = np.random.default_rng(1)
+    q = md.tree.data[rng.choice(len(md.owner), 300)] + rng.normal(0, 3e-3, (300, 3))
+    got = mesh.candidates_np(kind, q)
+    _, idx = md.tree.query(q, k=mesh.QUERY)
+    for row, near in zip(got, md.owner[idx]):
+        want = list(dict.fromkeys(near.tolist()))[:mesh.K]
+        want += [want[0]] * (mesh.K - len(want))
+        assert row.tolist() == want
+    # rows with several distinct triangles, and padded ones: both branches are held
+    assert (got[:, 1] != got[:, 0]).mean() > 0.3 and (got[:, -1] == got[:, 0]).any()
+
+
 @pytest.mark.parametrize("what, args, code, wants", [
     ("missing", ["nothere.stl"], 1, ["nothere.stl", "no such mesh file"]),
     ("points only", ["cloud.ply"], 1, ["cloud.ply", "no triangles"]),

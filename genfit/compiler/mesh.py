@@ -152,13 +152,18 @@ def candidates_np(kind: str, q: np.ndarray) -> np.ndarray:
     if len(q) == 0:
         return np.zeros((0, K), np.int32)
     k = min(QUERY, len(md.owner))
-    _, idx = md.tree.query(q, k=k)
+    _, idx = md.tree.query(q, k=k, workers=-1)  # both cores: 10k points 49 -> 28-38 ms, the same answer
     own = md.owner[np.asarray(idx).reshape(len(q), k)]
     # the first K distinct triangles among the nearest samples (a fine triangle's many samples
-    # would otherwise crowd out the large triangle the point lies on)
-    dup = np.zeros(own.shape, bool)
-    for j in range(1, k):
-        dup[:, j] = (own[:, :j] == own[:, j:j + 1]).any(1)
+    # would otherwise crowd out the large triangle the point lies on): a sample repeats an owner
+    # unless it is its owner's nearest, the first of its run once the row is sorted stably
+    # (2x the pairwise test's speed, the same marks)
+    srt = np.argsort(own, axis=1, kind="stable")
+    s = np.take_along_axis(own, srt, 1)
+    repeat = np.zeros(own.shape, bool)
+    repeat[:, 1:] = s[:, 1:] == s[:, :-1]
+    dup = np.empty(own.shape, bool)
+    np.put_along_axis(dup, srt, repeat, 1)
     order = np.argsort(dup, axis=1, kind="stable")[:, :K]
     out = np.take_along_axis(own, order, 1)
     short = np.take_along_axis(dup, order, 1)
