@@ -244,7 +244,10 @@ def _slide(problem: FitProblem, theta, pts, w, s2: float, lo, hi, steps: int = 8
     cands = np.repeat(np.asarray(theta, float)[None], len(shifts), axis=0)
     cands[:, k:k + 3] += shifts[:, None] * axis[None, :]
     cands = np.clip(cands, lo, hi)
-    f = [float(_robust_exact(problem.sqdistance(jnp.asarray(x, float), pts), s2, w)) for x in cands]
+    def score(x):  # independent evaluations: two threads (XLA and the k-d tree release the GIL)
+        return float(_robust_exact(problem.sqdistance(jnp.asarray(x, float), pts), s2, w))
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        f = list(ex.map(score, cands))
     return cands[int(np.argmin(f))]
 
 
