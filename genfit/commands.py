@@ -36,123 +36,115 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
     process's start-up (jax's import, the model's compile) leaves a core idle. A bad input stops
     the worker at once."""
     from genfit.export.worker import Prepared
-    with Prepared(formats).start() as prepared:
-        _fit_and_write(prepared, models, cloud_path, outdir, sets, bounds, noise, instances, roi, objective, seed,
-                       as_json, formats, settings_fn, roi_fn, values_fn, exclude, up, metric, roi_points,
-                       template_samples, mesh_unit, cloud_unit)
+    with Prepared(formats).start() as prepared:  # first: the worker's imports overlap jax's below
+        import math
 
+        import numpy as np
 
-def _fit_and_write(prepared, models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
-                   as_json, formats, settings_fn, roi_fn, values_fn, exclude, up, metric, roi_points,
-                   template_samples, mesh_unit, cloud_unit="m") -> None:
-    import math
+        from genfit.cloud import choose_origin, estimate_noise
+        from genfit.fit.objective import OBJECTIVES
+        from genfit.load import load_model
 
-    import numpy as np
-
-    from genfit.cloud import choose_origin, estimate_noise
-    from genfit.fit.objective import OBJECTIVES
-    from genfit.load import load_model
-
-    t0 = time.perf_counter()
-    models = [models] if isinstance(models, str) else list(models)
-    if objective not in OBJECTIVES:
-        raise UsageError(f"unknown objective '{objective}'", field="--objective", hint="robust or lsq")
-    eps = None
-    if noise != "auto":
-        vals, _ = values_fn(noise, "--noise")
-        if len(vals) != 1 or not vals[0] > 0:
-            raise UsageError("must be a positive length or 'auto'", field="--noise")
-        eps = vals[0]
-    if instances != "auto":
-        try:
-            n_inst = int(instances)
-        except ValueError:
-            raise UsageError("must be a positive integer or 'auto'", field="--instances") from None
-        if n_inst < 1:
-            raise UsageError("must be a positive integer or 'auto'", field="--instances")
-    else:
-        n_inst = "auto"
-    from genfit.fit.match import METRICS
-    if metric not in METRICS:
-        raise UsageError(f"unknown metric '{metric}'", field="--metric", hint=" or ".join(METRICS))
-    if len(models) > 1 and metric != "data-to-model":
-        raise UsageError("models are compared on the data-to-model objective", field="--metric")
-    if template_samples < 16:
-        raise UsageError("must be at least 16", field="--template-samples")
-    if len(models) > 1 and n_inst != 1:
-        raise UsageError("comparing models fits one instance of each", field="--instances",
-                         hint="leave --instances out, or fit the winner again with --instances")
-    from genfit.frame import parse_up
-    up_v = parse_up(up)
-    check_outdir(Path(outdir))  # before the fit, not after it
-    programs = [load_model(m, _mesh_unit(mesh_unit)) for m in models]
-    given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
-    region = roi_fn(roi)
-    cloud, selection = read_region(cloud_path, region, roi_points, length_unit(cloud_unit, "--cloud-unit"))
-    scan_points = cloud.points  # the whole region, for the deviation and the report
-    from genfit.exclude import explained
-    excluded = []
-    for ex in exclude:
-        mask, summary = explained(cloud.points, ex, cloud)
-        if mask.all():
-            raise InputError(f"--exclude {ex} explains every point of the cloud: nothing is left to fit",
-                             file=cloud_path)
-        cloud = replace(cloud, points=np.ascontiguousarray(cloud.points[~mask]))
-        excluded.append(summary)
-    level = None
-    if up_v is not None:
-        cloud, level = _level(cloud, up_v, seed)
-    origin = choose_origin(cloud.points)
-    if eps is not None:
-        from genfit.cloud import bbox
-        lo, hi = bbox(cloud.points)
-        diag = float(np.linalg.norm(hi - lo))
-        if eps > 0.1 * diag:  # a unit left out (5 for 5 mm), or the wrong cloud
-            raise UsageError(f"{eps:g} m is more than a tenth of the cloud's extent ({diag:.4g} m diagonal)",
-                             field="--noise", hint="a value without a unit is in metres: 5mm, 2cm")
-    noise_source = None
-    if eps is None and len(models) > 1:  # one noise level for all candidates: their scores compare
-        eps = estimate_noise(cloud.points - np.asarray(origin), np.random.default_rng(seed))
-        noise_source = "estimated (median thickness of 16-point neighbourhoods)"
-    fits = []
-    for model, program, (s_m, b_m) in zip(models, programs, given):
-        sets_v, bounds_v = settings_fn(program, s_m, b_m)
-        result, problem = _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective,
-                                     seed, n_inst, metric, template_samples)
-        result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
-                                "roi": list(region) if region else None, "roi_points": selection,
-                                "exclude": excluded,
-                                "plane_size": problem.meta["plane_size"]})
-        if level is not None:
-            _unlevel(result, level)
-        fits.append((model, result, problem))
-    if len(fits) > 1:
-        n = len(cloud.points)
-        rows = []
-        for model, result, problem in fits:
-            k = problem.spec.dim
-            f = result.objective["value"]
-            rows.append({"model": model, "name": result.model["name"], "score": f + 0.5 * k * math.log(n),
-                         "objective": f, "parameters": k, "inliers": result.instances[0].inliers})
-        order = sorted(range(len(rows)), key=lambda i: rows[i]["score"])
-        model, result, problem = fits[order[0]]
-        result.settings["ranking"] = {"rule": RANKING_RULE, "points": n}
-        result.ranking = [rows[i] for i in order]
-    else:
-        model, result, problem = fits[0]
-    result.timing["wall_s"] = time.perf_counter() - t0
-    outdir = Path(outdir)
-    written = []
-    if formats:
-        from genfit.export.run import export_result
-        if not as_json:  # the summary's rich (~0.08 s) imported while the worker writes the CAD files
-            threading.Thread(target=importlib.import_module, args=("rich.table",), daemon=True).start()
-        written = export_result(result, formats, outdir, points=scan_points, prepared=prepared)
-    save_result(result, outdir / "result.json")  # last: its presence means the run completed
-    if as_json:
-        sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
-    else:
-        _summary(result, outdir, [p.name for p in written])
+        t0 = time.perf_counter()
+        models = [models] if isinstance(models, str) else list(models)
+        if objective not in OBJECTIVES:
+            raise UsageError(f"unknown objective '{objective}'", field="--objective", hint="robust or lsq")
+        eps = None
+        if noise != "auto":
+            vals, _ = values_fn(noise, "--noise")
+            if len(vals) != 1 or not vals[0] > 0:
+                raise UsageError("must be a positive length or 'auto'", field="--noise")
+            eps = vals[0]
+        if instances != "auto":
+            try:
+                n_inst = int(instances)
+            except ValueError:
+                raise UsageError("must be a positive integer or 'auto'", field="--instances") from None
+            if n_inst < 1:
+                raise UsageError("must be a positive integer or 'auto'", field="--instances")
+        else:
+            n_inst = "auto"
+        from genfit.fit.match import METRICS
+        if metric not in METRICS:
+            raise UsageError(f"unknown metric '{metric}'", field="--metric", hint=" or ".join(METRICS))
+        if len(models) > 1 and metric != "data-to-model":
+            raise UsageError("models are compared on the data-to-model objective", field="--metric")
+        if template_samples < 16:
+            raise UsageError("must be at least 16", field="--template-samples")
+        if len(models) > 1 and n_inst != 1:
+            raise UsageError("comparing models fits one instance of each", field="--instances",
+                             hint="leave --instances out, or fit the winner again with --instances")
+        from genfit.frame import parse_up
+        up_v = parse_up(up)
+        check_outdir(Path(outdir))  # before the fit, not after it
+        programs = [load_model(m, _mesh_unit(mesh_unit)) for m in models]
+        given = [(sets, bounds)] if len(models) == 1 else _split_settings(programs, sets, bounds)
+        region = roi_fn(roi)
+        cloud, selection = read_region(cloud_path, region, roi_points, length_unit(cloud_unit, "--cloud-unit"))
+        scan_points = cloud.points  # the whole region, for the deviation and the report
+        from genfit.exclude import explained
+        excluded = []
+        for ex in exclude:
+            mask, summary = explained(cloud.points, ex, cloud)
+            if mask.all():
+                raise InputError(f"--exclude {ex} explains every point of the cloud: nothing is left to fit",
+                                 file=cloud_path)
+            cloud = replace(cloud, points=np.ascontiguousarray(cloud.points[~mask]))
+            excluded.append(summary)
+        level = None
+        if up_v is not None:
+            cloud, level = _level(cloud, up_v, seed)
+        origin = choose_origin(cloud.points)
+        if eps is not None:
+            from genfit.cloud import bbox
+            lo, hi = bbox(cloud.points)
+            diag = float(np.linalg.norm(hi - lo))
+            if eps > 0.1 * diag:  # a unit left out (5 for 5 mm), or the wrong cloud
+                raise UsageError(f"{eps:g} m is more than a tenth of the cloud's extent ({diag:.4g} m diagonal)",
+                                 field="--noise", hint="a value without a unit is in metres: 5mm, 2cm")
+        noise_source = None
+        if eps is None and len(models) > 1:  # one noise level for all candidates: their scores compare
+            eps = estimate_noise(cloud.points - np.asarray(origin), np.random.default_rng(seed))
+            noise_source = "estimated (median thickness of 16-point neighbourhoods)"
+        fits = []
+        for model, program, (s_m, b_m) in zip(models, programs, given):
+            sets_v, bounds_v = settings_fn(program, s_m, b_m)
+            result, problem = _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_source, objective,
+                                         seed, n_inst, metric, template_samples)
+            result.settings.update({"set": sets_v, "bound": {k: [v[0], v[1]] for k, v in bounds_v.items()},
+                                    "roi": list(region) if region else None, "roi_points": selection,
+                                    "exclude": excluded,
+                                    "plane_size": problem.meta["plane_size"]})
+            if level is not None:
+                _unlevel(result, level)
+            fits.append((model, result, problem))
+        if len(fits) > 1:
+            n = len(cloud.points)
+            rows = []
+            for model, result, problem in fits:
+                k = problem.spec.dim
+                f = result.objective["value"]
+                rows.append({"model": model, "name": result.model["name"], "score": f + 0.5 * k * math.log(n),
+                             "objective": f, "parameters": k, "inliers": result.instances[0].inliers})
+            order = sorted(range(len(rows)), key=lambda i: rows[i]["score"])
+            model, result, problem = fits[order[0]]
+            result.settings["ranking"] = {"rule": RANKING_RULE, "points": n}
+            result.ranking = [rows[i] for i in order]
+        else:
+            model, result, problem = fits[0]
+        result.timing["wall_s"] = time.perf_counter() - t0
+        outdir = Path(outdir)
+        written = []
+        if formats:
+            from genfit.export.run import export_result
+            if not as_json:  # the summary's rich (~0.08 s) imported while the worker writes the CAD files
+                threading.Thread(target=importlib.import_module, args=("rich.table",), daemon=True).start()
+            written = export_result(result, formats, outdir, points=scan_points, prepared=prepared)
+        save_result(result, outdir / "result.json")  # last: its presence means the run completed
+        if as_json:
+            sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
+        else:
+            _summary(result, outdir, [p.name for p in written])
 
 
 def _mesh_unit(value: str) -> float:
