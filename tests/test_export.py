@@ -185,23 +185,65 @@ def _browser():
     pytest.skip("no headless Chromium here (.ci/run installs Debian's)")
 
 
+def _chromium(page, *what):
+    """Headless Chromium on a local page: what = ('--screenshot=...',) or ('--dump-dom',)."""
+    return subprocess.run([_browser(), "--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+                           "--disable-gpu-sandbox", "--disable-background-networking", "--disable-component-update",
+                           "--disable-default-apps", "--disable-sync", "--no-first-run", "--hide-scrollbars",
+                           "--window-size=1200,800", "--virtual-time-budget=10000", *what, page.as_uri()],
+                          capture_output=True, text=True, timeout=120)
+
+
+def _amber_pixels(page, tmp_path):
+    shot = tmp_path / "shot.png"
+    r = _chromium(page, f"--screenshot={shot}")
+    assert shot.exists(), r.stderr[-2000:]
+    from PIL import Image
+    img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    view = img[:, :840]  # the 3-D view; the side panel is 360 px wide
+    return img, view, (np.abs(view - [230, 160, 20]).sum(axis=2) < 60).sum()
+
+
+HOSTILE = ["</script><script>document.documentElement.setAttribute('data-pwned','label')</script>",
+           "<!--<script>", "</SCRIPT ><img src=x onerror=\"document.documentElement.setAttribute('data-pwned','img')\">",
+           "a\u2028b\u2029c & d > e", "é ü 柱 \U0001f3db"]
+
+
+def test_html_report_is_safe_for_hostile_labels(row_fit, tmp_path):
+    """result.json is untrusted: a label or model name that closes the <script> element must
+    neither run nor break the page, and reads back intact from the embedded data."""
+    import re
+    out, res = row_fit
+    doc = json.loads((out / "result.json").read_text())
+    parts = doc["instances"][0]["parts"]
+    for part, text in zip(parts, HOSTILE):
+        part["label"] = text
+    assert len(parts) == 4
+    doc["model"]["name"] = HOSTILE[0] + HOSTILE[4]
+    doc["instances"][0]["id"] = HOSTILE[2]
+    (tmp_path / "result.json").write_text(json.dumps(doc))
+    r = run_cli("export", tmp_path / "result.json", "--to", "html", "-o", tmp_path / "e")
+    assert r.returncode == 0, r.stderr
+    page = tmp_path / "e" / "report.html"
+    text = page.read_text()
+    data = json.loads(re.search(r"^const DATA = (.*);$", text, re.M).group(1))
+    assert [m["label"] for m in data["meshes"]] == HOSTILE[:4]
+    assert "<title>genfit: &lt;/script&gt;" in text and "🏛" in text
+    body = text.split("<script>")[0]
+    assert "<script>document" not in body and "<img" not in body
+    dom = _chromium(page, "--dump-dom")
+    assert dom.returncode == 0 and "</html>" in dom.stdout, dom.stderr[-2000:]
+    assert 'data-pwned="' not in dom.stdout  # the attribute a script that ran would set
+    assert _amber_pixels(page, tmp_path)[2] > 300  # the page's own script still ran on that data
+
+
 def test_html_report_renders_model_and_legend(row_fit, tmp_path):
     out, res = row_fit
     page = (out / "report.html").read_text()
     assert "<script src" not in page and "http://" not in page.split("<script>")[0]  # self-contained
     assert "ColumnRow_0" in page and "radius" in page
     assert "<tr><td>base</td><td>0</td><td>set</td></tr>" in page  # a --set parameter: no error of its own
-    shot = tmp_path / "shot.png"
-    r = subprocess.run([_browser(), "--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
-                        "--disable-gpu-sandbox", "--disable-background-networking", "--disable-component-update",
-                        "--disable-default-apps", "--disable-sync", "--no-first-run", "--hide-scrollbars",
-                        "--window-size=1200,800", "--virtual-time-budget=10000", f"--screenshot={shot}",
-                        (out / "report.html").as_uri()], capture_output=True, text=True, timeout=120)
-    assert shot.exists(), r.stderr[-2000:]
-    from PIL import Image
-    img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
-    view = img[:, :840]  # the 3-D view; the side panel is 360 px wide
-    amber = (np.abs(view - [230, 160, 20]).sum(axis=2) < 60).sum()
+    img, view, amber = _amber_pixels(out / "report.html", tmp_path)
     bar = img[700:800, :400]  # the legend sits in the bottom-left corner
     blue = ((bar[..., 2] > 200) & (bar[..., 0] < 80)).sum()
     red = ((bar[..., 0] > 200) & (bar[..., 2] < 60)).sum()

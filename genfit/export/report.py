@@ -7,6 +7,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from importlib import resources
 from pathlib import Path
 
@@ -17,6 +18,18 @@ from genfit.result import FitResult, write_atomic
 MAX_POINTS = 200_000
 MODEL_RGB = (230, 160, 20)     # the fitted model's colour (amber), distinct from the colour map
 FAR_RGB = (150, 150, 150)      # points farther than the legend's range: clutter, other objects
+
+
+# Characters that could end or re-open the <script> element (or an HTML comment) in which the
+# data sits, and the line separators that older JavaScript parsers take for line ends.
+_SCRIPT_UNSAFE = {"<": "\\u003c", ">": "\\u003e", "&": "\\u0026", "\u2028": "\\u2028", "\u2029": "\\u2029"}
+
+
+def script_json(obj) -> str:
+    """JSON that is safe inside an inline <script>: whatever the strings (labels, names from
+    result.json), the text cannot close the element, and the value read is the same."""
+    text = json.dumps(obj, allow_nan=False)
+    return re.sub("[<>&\u2028\u2029]", lambda m: _SCRIPT_UNSAFE[m.group()], text)
 
 
 def _b64(a: np.ndarray) -> str:
@@ -112,7 +125,7 @@ def report_html(result: FitResult, points: np.ndarray, dev: np.ndarray, plane_si
               f"<span>{mm(scale)}</span></div><div class=note>signed deviation (blue inside, red outside); "
               f"grey beyond {mm(2 * scale)[1:]}; <label><input type=checkbox id=showmodel checked> "
               f"<span class=model>&#9632;</span> fitted model</label></div></div>")
-    return _PAGE.format(title=html.escape(title), three=three, orbit=orbit, data=json.dumps(data), legend=legend,
+    return _PAGE.format(title=html.escape(title), three=three, orbit=orbit, data=script_json(data), legend=legend,
                         table=_table(result), svg=_convergence_svg(result.objective.get("history") or []),
                         mr=MODEL_RGB[0], mg=MODEL_RGB[1], mb=MODEL_RGB[2],
                         meta=html.escape(f"{result.cloud.get('points')} points, sha256 {str(result.cloud.get('sha256', ''))[:16]}..., "
