@@ -261,37 +261,6 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
                  n_roi, unit=float(unit))
 
 
-LOCAL_NOISE_POINTS = 500_000  # above this, neighbourhoods are searched in blocks (estimate_noise)
-
-
-def estimate_noise(points: np.ndarray, rng: np.random.Generator, k: int = 16, m: int = 3000,
-                   blocks=None) -> float:
-    """Noise level (m) from local plane fits: median thickness of k-neighbourhoods, calibrated so a
-    plane with Gaussian noise of std s returns s.
-
-    The m neighbourhoods come from a k-d tree over every point or, for clouds above
-    LOCAL_NOISE_POINTS, over blocks of 3 x 3 x 3 cells around 100 random cells, m / 100 queries
-    from each centre cell: the same full-density neighbourhoods (a query's k nearest within the
-    block are its k nearest in the cloud when the k-th lies within one cell side) for a tree of
-    ~15% of the points (the 2M-point temple: 0.3 s in all instead of 0.8 s). blocks: (rng, m) ->
-    (pool, queries) from cells the caller already has (fit.grid.CellGrid.noise_blocks: the same
-    blocks without sorting the cloud into cells again)."""
-    from scipy.spatial import cKDTree
-    n = len(points)
-    if n < k + 1:
-        return 0.0
-    pool, q = points, points[rng.choice(n, size=min(m, n), replace=False)]
-    if n > LOCAL_NOISE_POINTS:
-        pool, q = blocks(rng, m) if blocks is not None else _blocks(points, rng, m)
-    tree = cKDTree(pool, balanced_tree=False, compact_nodes=False)  # 2x faster to build, same answers
-    _, idx = tree.query(q, k=k)
-    nb = pool[idx]
-    nb = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("mki,mkj->mij", nb, nb) / (k - 1)
-    lam = np.linalg.eigvalsh(cov)[:, 0]
-    return float(np.sqrt(np.median(np.maximum(lam, 0))) * _CAL[k])
-
-
 def cell_keys(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """(key per point, cells per axis) of the cubic cells of side h over the box lo..hi. The key
     is combined in float64 where it is exact (fewer than 2^52 cells), 2.5x faster at 2M points
@@ -346,27 +315,3 @@ def neighbour_keys(ijk: np.ndarray, dims: np.ndarray) -> np.ndarray:
     nb = (ijk[:, None, :] + off[None]).reshape(-1, 3)
     nb = nb[((nb >= 0) & (nb < dims)).all(1)]
     return (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2]
-
-
-def _blocks(points: np.ndarray, rng: np.random.Generator, m: int, seeds: int = 100,
-            per_cell: int = 64) -> tuple[np.ndarray, np.ndarray]:
-    """(the points of 3 x 3 x 3 cells around `seeds` random points' cells, m queries from those
-    centre cells). Cells hold about `per_cell` points where there are points (the side from the
-    box, then once from the occupancy it gives, as on a surface), so a query's k nearest lie
-    within one side of it."""
-    n = len(points)
-    lo, hi = bbox(points)
-    h = first_cell_size(lo, hi, n, per_cell)
-    keys, dims = cell_keys(points, lo, hi, h)
-    h *= float(np.sqrt(per_cell * occupied_cells(keys, dims) / n))
-    keys, dims = cell_keys(points, lo, hi, h)
-    centre = keys[rng.choice(n, size=seeds, replace=False)]
-    ijk = np.stack([centre // (dims[1] * dims[2]), centre // dims[2] % dims[1], centre % dims[2]], axis=1)
-    in_block = in_cells(keys, neighbour_keys(ijk, dims), dims)
-    pool = points[in_block]
-    cand = np.flatnonzero(in_cells(keys[in_block], centre, dims))
-    return pool, pool[rng.choice(cand, size=min(m, len(cand)), replace=False)]
-
-
-# median of the smallest eigenvalue of a k-point planar Gaussian neighbourhood, as a fraction of s^2
-_CAL = {16: 1.0 / 0.75}  # measured on synthetic planes: 0.64-0.89 depending on density

@@ -41,7 +41,8 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
 
         import numpy as np
 
-        from genfit.cloud import choose_origin, estimate_noise
+        from genfit.cloud import choose_origin
+        from genfit.noise import METHOD as NOISE_METHOD, estimate_noise
         from genfit.fit.objective import OBJECTIVES
         from genfit.load import load_model
 
@@ -105,7 +106,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         noise_source = None
         if eps is None and len(models) > 1:  # one noise level for all candidates: their scores compare
             eps = estimate_noise(cloud.points - np.asarray(origin), np.random.default_rng(seed))
-            noise_source = "estimated (median thickness of 16-point neighbourhoods)"
+            noise_source = NOISE_METHOD
         fits = []
         for model, program, (s_m, b_m) in zip(models, programs, given):
             sets_v, bounds_v = settings_fn(program, s_m, b_m)
@@ -155,7 +156,7 @@ def _level(cloud, up, seed):
     """The cloud rotated so that `up` ('auto': gravity from the scene) is +z (see genfit.frame)."""
     import numpy as np
 
-    from genfit.cloud import estimate_noise
+    from genfit.noise import estimate_noise
     from genfit.frame import gravity, level_points, rotation_to_z
     pts = cloud.points
     info = {"given": [float(v) for v in up]} if not isinstance(up, str) else {}

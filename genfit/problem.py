@@ -46,6 +46,7 @@ class Param:
     fixed: np.ndarray | None  # set: not a fit variable
     default: np.ndarray | None = None
     placed: bool = False      # its declared range or value reads the scan (scan.xy, scan.zmin ...): it places the object
+    located: bool = False     # ... reads the scan's coordinates (scan.box, scan.xy, scan.zmin), not only its size (scan.diag)
 
     @property
     def free(self) -> bool:

@@ -47,3 +47,21 @@ def test_a_plane_by_itself_is_not_taken_out_for_lack_of_a_larger_plane():
 def test_only_models_with_curved_parts_are_checked():
     assert has_curved_parts([{"primitive": {"type": "box"}}, {"primitive": {"type": "cylinder"}}])
     assert not has_curved_parts([{"primitive": {"type": "plane"}}, {"primitive": {"type": "box"}}])
+
+
+def test_a_slab_through_a_room_is_no_plane():
+    """A LiDAR sweep of a room: a candidate whose inliers are a 1.4 m band of the walls around a
+    sphere target fits a 'plane' of metres of scatter; taking that out would remove the room and
+    the sphere with it. A band wider than a surface can be is refused, at the true noise level."""
+    from examples import load_example
+    lidar = load_example("lidar")
+    rng = np.random.default_rng(4)
+    truth = lidar.scene(rng)
+    pts, owner, _ = lidar.sweep(truth, rng, 16, noise=0.01)
+    z0 = truth["objects"][0]["center"][2]
+    band = np.abs(pts[:, 2] - z0) < 0.7
+    assert plane_piece(pts, band, threshold=0.036) is None
+    floor = pts[:, 2] < 0.03  # the floor itself is a plane, and a strip of it a piece of that plane
+    strip = floor & (np.abs(pts[:, 0] - np.median(pts[floor, 0])) < 0.2)
+    piece = plane_piece(pts, strip, threshold=0.036)
+    assert piece is not None and abs(piece.normal[2]) > 0.999 and piece.tolerance <= 2 * 0.036

@@ -186,3 +186,25 @@ def test_a_size_at_the_end_of_its_range_is_a_warning():
     assert "--bound radius=LO..HI" in w and "not in metres" in w
     (w,) = at_bounds(pb.spec, [inst(0.05)])
     assert "lower end" in w
+
+
+def test_vector_sizes_and_scan_sized_ranges_are_checked_too():
+    """A box whose size came out at its 1 cm floor in one edge (a slab: an RGB-D box corner) and
+    a sphere at its radius's floor are warned of, although their ranges read scan.diag; the
+    centres (scan.box) are not."""
+    from genfit.compiler.lower import compile_problem
+    from genfit.fit.at_bounds import at_bounds
+    from genfit.load import load_model
+    from genfit.problem import ScanInfo
+    from genfit.result import Instance
+    scan = ScanInfo((-1, -1, -1), (1, 1, 1))
+    box = compile_problem(load_model("stdlib:box"), scan)
+    def inst(size, center=(-1.0, 0.0, 0.0)):
+        return Instance("Box_0", dict(center=list(center), size=list(size), yaw=0.0, pitch=0.0, roll=0.0),
+                        {}, 0.0, 100, 0.01, [])
+    assert at_bounds(box.spec, [inst([0.4, 0.3, 0.2])]) == []  # a centre on the scan's edge says nothing
+    (w,) = at_bounds(box.spec, [inst([0.4, 0.3, 0.01])])
+    assert w.startswith("Box_0: size[2] = 0.01 m is at the lower end of its range 0.01 ..")
+    sphere = compile_problem(load_model("stdlib:sphere"), scan, bounds={"radius": (0.1, 1.0)})
+    (w,) = at_bounds(sphere.spec, [Instance("Sphere_0", dict(center=[0.0, 0.0, 0.0], radius=0.1), {}, 0.0, 9, 0.01, [])])
+    assert "radius = 0.1 m is at the lower end of its range 0.1 .. 1 m" in w

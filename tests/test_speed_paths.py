@@ -8,7 +8,9 @@ import pytest
 from conftest import scan_of
 
 import genfit.cloud as cloud_mod
-from genfit.cloud import bbox, estimate_noise
+import genfit.noise as noise_mod
+from genfit.cloud import bbox
+from genfit.noise import estimate_noise
 from genfit.compiler.lower import compile_problem
 from genfit.fit.objective import make_objective, native_of, sigma_for_noise
 from genfit.fit.polish import newton, polish
@@ -32,7 +34,7 @@ def test_block_noise_estimate_matches_full_tree(noise, monkeypatch):
                      scan_of("stdlib:box", dict(center=[3.0, 0.0, 0.0], size=[1.5, 1.0, 0.8], yaw=[0.3], pitch=[0.0],
                                                 roll=[0.0]), 60000, noise, 0.1, 2)])
     full = estimate_noise(pts, np.random.default_rng(0))
-    monkeypatch.setattr(cloud_mod, "LOCAL_NOISE_POINTS", 10000)
+    monkeypatch.setattr(noise_mod, "LOCAL_NOISE_POINTS", 10000)
     blocks = estimate_noise(pts, np.random.default_rng(0))
     assert abs(full / noise - 1) < 0.3 and abs(blocks / noise - 1) < 0.3
     assert abs(blocks / full - 1) < 0.06

@@ -2,6 +2,8 @@
 evaluated (constants and scan.* only), command-line settings checked against them."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import difflib
 import math
 
@@ -44,17 +46,24 @@ def _declared(p: ir.Param, ev: Evaluator, name: str | None = None) -> Param:
     if p.default is not None:
         dflt = _np(ev.expr(p.default, {}), size)
     fixed = dflt if (lo is None and dflt is not None) else None
-    return Param(name or p.name, p.type, size, lo, hi, fixed, dflt, _mentions_scan([p.lo, p.hi, p.default]))
+    return Param(name or p.name, p.type, size, lo, hi, fixed, dflt, _mentions_scan([p.lo, p.hi, p.default]),
+                 _mentions_scan([p.lo, p.hi, p.default], EXTENTS))
 
 
-def _mentions_scan(e) -> bool:
-    """Whether an expression reads scan.* (a declared range `in scan.xy`, `in 0 .. scan.diag`)."""
+EXTENTS = ("diag",)  # the scan's attributes that are sizes, not coordinates
+
+
+def _mentions_scan(e, skip=()) -> bool:
+    """Whether an expression reads scan.* (a declared range `in scan.xy`, `in 0 .. scan.diag`),
+    leaving out the attributes `skip`."""
+    if isinstance(e, ir.Attr) and isinstance(e.obj, ir.Name) and e.obj.id == "scan" and e.name in skip:
+        return False
     if isinstance(e, ir.Name):
         return e.id == "scan"
     if isinstance(e, (list, tuple)):
-        return any(_mentions_scan(x) for x in e)
+        return any(_mentions_scan(x, skip) for x in e)
     fields = getattr(e, "__dataclass_fields__", None)
-    return bool(fields) and any(_mentions_scan(getattr(e, f)) for f in fields if f != "span")
+    return bool(fields) and any(_mentions_scan(getattr(e, f), skip) for f in fields if f != "span")
 
 
 def _fmt(a) -> str:
@@ -101,7 +110,7 @@ def build_spec(program: ir.Program, scan: ScanInfo | None, sets: dict[str, list[
                 raise UsageError(f"empty or reversed range {_fmt(lo)} .. {_fmt(hi)}", field=f"--bound {name}")
             if p.type == "bool":
                 raise UsageError("a bool parameter has no range", field=f"--bound {name}")
-            q = Param(name, p.type, size, lo, hi, None, q.default, q.placed)
+            q = replace(q, lo=lo, hi=hi, fixed=None)
         if name in sets:
             v = np.asarray(sets[name], float).reshape(-1)
             if v.size not in (1, size) or (v.size == 1 and size > 1):
@@ -110,7 +119,7 @@ def build_spec(program: ir.Program, scan: ScanInfo | None, sets: dict[str, list[
             v = np.broadcast_to(v, (size,)).copy()
             if p.type == "int" and np.any(v != np.round(v)):
                 raise UsageError(f"'{name}' is an integer, not {_fmt(v)}", field=f"--set {name}")
-            q = Param(name, p.type, size, q.lo, q.hi, v, q.default, q.placed)
+            q = replace(q, fixed=v)
         if not q.free and q.fixed is None and q.default is None:
             raise UsageError(f"parameter '{name}' has no value", field=name, hint=f"use --set {name}=VALUE")
         params.append(q)

@@ -10,7 +10,10 @@ RANSAC implementations guard against such degenerate samples (QDEGSAC; PCL's tut
 table out before it looks for the cylinder). The test here: fit a plane robustly to the
 instance's inliers and extend it over the whole cloud with its own scatter as tolerance. When
 most of the inliers (`SHARE`) lie within that tolerance of a plane that holds many more points
-than the instance (`LARGER`) and clearly more than chance would put in such a slab, the instance is a piece of that plane. The fitter then takes the
+than the instance (`LARGER`) and clearly more than chance would put in such a slab, the instance is a piece of that plane, provided the band is no thicker than
+a surface can be (`THICK` inlier distances, and `SLAB` of the cloud's extent across it: a slab
+1.4 m thick through a LiDAR sweep of a room is the room, and taking it out removes the object too;
+a real warped table's band is ~4 inlier distances wide). The fitter then takes the
 plane's points out and searches again (`fit.run.fit`), and result.json lists what it removed.
 """
 from __future__ import annotations
@@ -24,10 +27,13 @@ from genfit.fit.objective import box_volume
 
 SHARE = 0.8     # this share of an instance's inliers on one plane: the instance is that plane
 LARGER = 3.0    # ... when the plane, extended over the cloud, holds this many times the inliers
+THICK = 10.0    # a band wider than this many inlier distances is no plane (a warped table's is ~4) ...
+SLAB = 0.1      # ... nor one wider than this share of the cloud's extent across it: a room, a heap
 CURVED = {"cylinder", "cone", "sphere", "torus"}
 PLANE_RULE = (f"a candidate with curved parts and >= {SHARE:.0%} of its inliers within the scatter (3 robust sigmas) of "
               f"one plane holding >= {LARGER:g}x as many points is a piece of that plane: the plane's points are "
-              "taken out and the search repeated")
+              f"taken out and the search repeated; a band wider than {THICK:g} inlier distances, or than {SLAB:.0%} of the "
+              "cloud's extent across it, is no plane")
 
 
 @dataclass
@@ -109,6 +115,9 @@ def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, round
             c, n = _lsq_plane(np.compress(h < tol, points, axis=0))
             h = _dist(points, c, n)
         tol = min(max(3 * _mad(h[h < 3 * tol]), threshold), 2 * tol0)
+    h = points @ n
+    if tol > THICK * threshold or 2 * tol > SLAB * float(h.max() - h.min()):  # the scatter of no surface
+        return None
     band = _dist(points, c, n) < tol
     share = float(band[inliers].mean())
     vol = box_volume(points)  # a slab of clutter is no plane: the band must beat what chance puts in it

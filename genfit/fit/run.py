@@ -8,7 +8,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from genfit.cloud import Cloud, estimate_noise
+from genfit.cloud import Cloud
+from genfit.noise import METHOD as NOISE_METHOD, estimate_noise
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import (CULL_SIGMAS, background_density, batch_violation, box_volume, culled_value,
                                   make_objective, native_of, sigma_for_noise, single_ok, sqdistances)
@@ -252,9 +253,9 @@ def noise_level(points: np.ndarray, cfg: FitConfig, rng, grid: CellGrid | None =
         return float(cfg.noise), cfg.noise_source or "given (--noise)"
     eps = estimate_noise(points, rng, blocks=grid.noise_blocks if grid is not None else None)
     if eps > 0:
-        return eps, "estimated (median thickness of 16-point neighbourhoods)"
+        return eps, NOISE_METHOD
     return (1e-3 * ScanInfo.of(points).diag,
-            "fallback (0.1% of the scan diagonal): the cloud has no measurable thickness")
+            "fallback (0.1% of the scan diagonal): too few points to measure the noise")
 
 
 def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:

@@ -5,7 +5,7 @@ plus statistical outlier removal.
    than `std_ratio` standard deviations above the cloud's mean of that distance.
 2. Scale. The filter needs neighbourhoods wider than the noise (else a neighbourhood is a blob
    with no normal). Dense photogrammetry is often sampled far finer than its noise (1M points,
-   0.8 mm apart, 6 mm noise), so the noise is measured across scales (`noise_level`) and the
+   0.8 mm apart, 6 mm noise), so the noise is measured across scales (`genfit.noise`) and the
    cloud is averaged on a voxel grid VOXEL_NOISES noise levels wide (`voxel_average`; sparse
    voxels, i.e. clutter, are dropped).
 3. The filter (`weighted_median_pass`, `iterations` passes) moves each voxel centroid c: its
@@ -55,29 +55,10 @@ def statistical_outliers(points: np.ndarray, k: int = K_SOR, std_ratio: float = 
     return m > m.mean() + std_ratio * m.std()
 
 
-def noise_level(points: np.ndarray, rng=None, sample: int = 2000, ks=(16, 32, 64, 128, 256, 512)) -> float:
-    """Noise along the surface normal (m): the median neighbourhood thickness (smallest
-    principal standard deviation) at the first scale k whose neighbourhoods are at least 4x as
-    wide (median distance to the k-th neighbour) as they are thick; below that scale the
-    thickness is the point spacing, not the noise."""
-    rng = rng or np.random.default_rng(0)
-    tree = cKDTree(points)
-    c = points[rng.choice(len(points), min(sample, len(points)), replace=False)]
-    ks = [k for k in ks if k < len(points)] or [len(points) - 1]
-    d, idx = tree.query(c, max(ks), workers=-1)
-    th, wd = [], []
-    for k in ks:
-        nb = points[idx[:, :k]]
-        x = nb - nb.mean(1, keepdims=True)
-        ev = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", x, x) / k)
-        th.append(float(np.median(np.sqrt(np.maximum(ev[:, 0], 0)))))
-        wd.append(float(np.median(d[:, k - 1])))
-    for i in range(len(ks)):
-        # wide enough, and no longer growing with the scale (structured noise, such as an RGB-D
-        # camera's depth steps, looks thin at small scales)
-        if wd[i] >= 4 * th[i] and (i + 1 == len(ks) or th[i + 1] < 1.25 * th[i]):
-            return th[i]
-    return th[-1]
+def noise_level(points: np.ndarray, rng=None) -> float:
+    """Noise along the surface normal (m): genfit.noise.estimate_noise, the fitter's own estimate."""
+    from genfit.noise import estimate_noise
+    return estimate_noise(points, rng if rng is not None else np.random.default_rng(0))
 
 
 SPARSE = 0.1  # a voxel holding under 1/10 of what a typical point's voxel holds is clutter
