@@ -11,7 +11,7 @@ HERE = Path(__file__).resolve().parent
 
 failed = []
 for name in ("objective_speed", "fit_row", "cli", "temple", "temple_model", "theseus", "stairs", "uncertainty", "export", "papercraft",
-             "ridge", "mesh_pose"):
+             "ridge", "mesh_pose", "corpus"):
     print(f"== {name} ==", flush=True)
     if subprocess.run([sys.executable, str(HERE / f"{name}.py")]).returncode != 0:
         failed.append(name)

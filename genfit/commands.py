@@ -224,7 +224,7 @@ def _fit_model(model, program, cloud, origin, sets_v, bounds_v, eps, noise_sourc
     from genfit.fit.at_bounds import at_bounds
     warnings = at_bounds(problem.spec, result.instances)
     if warnings:
-        result.status["warnings"] = warnings
+        result.status.setdefault("warnings", []).extend(warnings)
     return result, problem
 
 

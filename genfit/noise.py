@@ -96,19 +96,27 @@ def scales(points: np.ndarray, rng: np.random.Generator, m: int = 2000, blocks=N
             return
 
 
-def estimate_noise(points: np.ndarray, rng: np.random.Generator, m: int = 2000, blocks=None) -> float:
-    """Noise level (m) along the surface normal: see the module's docstring. 0 when the cloud has
-    too few points for any scale."""
+def noise_scale(points: np.ndarray, rng: np.random.Generator, m: int = 2000, blocks=None) -> Scale | None:
+    """The scale the noise is read at (see the module's docstring), or None when the cloud has
+    too few points for any scale. Its `neighbours` also size neighbourhoods wide enough for
+    normals (fit.hypotheses)."""
     seen = []
     for s in scales(points, rng, m, blocks):
         seen.append(s)
         if len(seen) >= 2 and seen[-2].wide and s.thickness <= GROWTH * seen[-2].thickness:
-            return _floored(seen[-2].thickness, points)
+            return seen[-2]
     wide = [i for i, s in enumerate(seen) if s.wide]
     if not wide:
-        return _floored(seen[-1].thickness, points) if seen else 0.0
+        return seen[-1] if seen else None
     growth = [seen[i + 1].thickness / max(seen[i].thickness, 1e-300) if i + 1 < len(seen) else np.inf for i in wide]
-    return _floored(seen[wide[int(np.argmin(growth))]].thickness, points)
+    return seen[wide[int(np.argmin(growth))]]
+
+
+def estimate_noise(points: np.ndarray, rng: np.random.Generator, m: int = 2000, blocks=None) -> float:
+    """Noise level (m) along the surface normal: see the module's docstring. 0 when the cloud has
+    too few points for any scale."""
+    s = noise_scale(points, rng, m, blocks)
+    return 0.0 if s is None else _floored(s.thickness, points)
 
 
 def _floored(eps: float, points: np.ndarray) -> float:

@@ -19,7 +19,7 @@ def test_spinning_lidar_rings(beams):
     lidar = load_example("lidar")
     for seed in range(3):
         rng = np.random.default_rng(100 * beams + seed)
-        truth = lidar.scene(rng)
+        truth = lidar.scene(rng, beams)
         pts, _, normal_noise = lidar.sweep(truth, rng, beams, noise=rng.uniform(0.005, 0.03))
         want = float(np.median(normal_noise))
         got = estimate_noise(pts, np.random.default_rng(seed))

@@ -96,8 +96,9 @@ def _free_spot(rng, lo, hi, r, taken, margin=0.3):
     raise RuntimeError("room too full")
 
 
-def scene(rng: np.random.Generator, spheres: int = 1, boxes: int = 2, pipes: int = 1) -> dict:
-    """A random room, sensor position and objects (all in metres)."""
+def scene(rng: np.random.Generator, beams: int = 16, spheres: int = 1, boxes: int = 2, pipes: int = 1) -> dict:
+    """A random room, sensor position and objects (all in metres); the spheres stand where the
+    sensor's `beams` see them."""
     size = np.array([rng.uniform(6, 12), rng.uniform(4, 8), rng.uniform(2.6, 3.4)])
     lo = np.array([0.0, 0.0, 0.0])
     hi = size
@@ -112,7 +113,11 @@ def scene(rng: np.random.Generator, spheres: int = 1, boxes: int = 2, pipes: int
                     all(np.linalg.norm(c - q) > r + rq + 0.3 for q, rq in taken):
                 taken.append((c, r))
                 break
-        objects.append({"type": "sphere", "center": [*c, float(rng.uniform(0.6, 1.6))], "radius": float(r)})
+        lo_el, hi_el = np.radians(FOV[beams][0] + 2), np.radians(FOV[beams][1] - 2)
+        dist = float(np.linalg.norm(c - sensor[:2]))
+        z = sensor[2] + dist * np.tan(rng.uniform(lo_el, hi_el))
+        z = float(np.clip(z, r + 0.3, size[2] - r - 0.3))
+        objects.append({"type": "sphere", "center": [*c, z], "radius": float(r)})
     for _ in range(boxes):
         s = rng.uniform([0.4, 0.4, 0.4], [1.2, 1.0, 1.0])
         c = _free_spot(rng, lo, hi, float(np.linalg.norm(s[:2])) / 2, taken)
@@ -170,7 +175,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     rng = np.random.default_rng(a.seed)
-    truth = scene(rng)
+    truth = scene(rng, a.beams)
     pts, owner, normal_noise = sweep(truth, rng, a.beams, a.noise)
     write_cloud(a.output, pts)
     truth.update(beams=a.beams, range_noise=a.noise, normal_noise_median=float(np.median(normal_noise)),

@@ -25,13 +25,14 @@ import numpy as np
 
 from genfit.fit.objective import box_volume
 
-SHARE = 0.8     # this share of an instance's inliers on one plane: the instance is that plane
+SHARE = 0.8     # this share of an instance's inliers on one plane (or on up to 3): the instance is a piece of it
 LARGER = 3.0    # ... when the plane, extended over the cloud, holds this many times the inliers
 THICK = 10.0    # a band wider than this many inlier distances is no plane (a warped table's is ~4) ...
 SLAB = 0.1      # ... nor one wider than this share of the cloud's extent across it: a room, a heap
 CURVED = {"cylinder", "cone", "sphere", "torus"}
 PLANE_RULE = (f"a candidate with curved parts and >= {SHARE:.0%} of its inliers within the scatter (3 robust sigmas) of "
-              f"one plane holding >= {LARGER:g}x as many points is a piece of that plane: the plane's points are "
+              f"one plane holding >= {LARGER:g}x as many points, or of up to 3 such planes together, is a piece of them: "
+              f"the planes' points are "
               f"taken out and the search repeated; a band wider than {THICK:g} inlier distances, or than {SLAB:.0%} of the "
               "cloud's extent across it, is no plane")
 
@@ -108,20 +109,95 @@ def plane_piece(points: np.ndarray, inliers: np.ndarray, threshold: float, round
         keep = r < 3 * max(_mad(r[keep]), 1e-12)
         if keep.sum() < 3:
             return None
-    tol = tol0 = max(3 * _mad(r[keep]), threshold)
-    for k in range(rounds):  # extend over the cloud; the tolerance follows the plane's own scatter,
-        h = _dist(points, c, n)  # up to twice the scatter seen on the instance's own inliers
+    c, n, tol = _extend(points, c, n, max(3 * _mad(r[keep]), threshold), threshold, rounds)
+    if _too_thick(points, n, tol, threshold):
+        return None
+    band = _dist(points, c, n) < tol
+    share = float(band[inliers].mean())
+    if share < SHARE or not _holds_more(points, band, tol, int(inliers.sum())):
+        return None
+    return PlanePiece(c, n, tol, band, share)
+
+
+def _extend(points, c, n, tol0: float, threshold: float, rounds: int):
+    """(centroid, normal, tolerance) of the plane (c, n) extended over the cloud: refitted to the
+    points within its tolerance, which follows the plane's own scatter up to twice tol0 (the
+    scatter seen on the instance's own inliers)."""
+    tol = tol0
+    for k in range(rounds):
+        h = _dist(points, c, n)
         if k:
             c, n = _lsq_plane(np.compress(h < tol, points, axis=0))
             h = _dist(points, c, n)
         tol = min(max(3 * _mad(h[h < 3 * tol]), threshold), 2 * tol0)
+    return c, n, tol
+
+
+def _too_thick(points, n, tol: float, threshold: float) -> bool:
     h = points @ n
-    if tol > THICK * threshold or 2 * tol > SLAB * float(h.max() - h.min()):  # the scatter of no surface
-        return None
-    band = _dist(points, c, n) < tol
-    share = float(band[inliers].mean())
-    vol = box_volume(points)  # a slab of clutter is no plane: the band must beat what chance puts in it
+    return tol > THICK * threshold or 2 * tol > SLAB * float(h.max() - h.min())  # the scatter of no surface
+
+
+def _holds_more(points, band, tol: float, n_inliers: int) -> bool:
+    """Whether the band holds LARGER x the instance's inliers on it, and clearly more than chance
+    would put in such a slab (a slab of clutter is no plane)."""
+    vol = box_volume(points)
     chance = len(points) / vol * 2 * tol * vol ** (2 / 3)
-    if share < SHARE or band.sum() < max(LARGER * inliers.sum(), 2 * chance + 5 * np.sqrt(chance)):
+    return bool(band.sum() >= max(LARGER * n_inliers, 2 * chance + 5 * np.sqrt(chance)))
+
+
+def _ransac_plane(x: np.ndarray, threshold: float, rng, draws: int = 200):
+    """(centroid, normal) of the plane through 3 of the points that most of them lie near."""
+    i = rng.integers(len(x), size=(draws, 3))
+    n = np.cross(x[i[:, 1]] - x[i[:, 0]], x[i[:, 2]] - x[i[:, 0]])
+    ok = np.linalg.norm(n, axis=1) > 1e-12
+    n = n[ok] / np.linalg.norm(n[ok], axis=1, keepdims=True)
+    if not len(n):
         return None
-    return PlanePiece(c, n, tol, band, share)
+    p0 = x[i[ok, 0]]
+    few = x[rng.choice(len(x), size=min(len(x), 2000), replace=False)]
+    count = (np.abs(few @ n.T - np.einsum("ij,ij->i", p0, n)) < threshold).sum(0)
+    b = int(np.argmax(count))
+    near = np.abs((x - p0[b]) @ n[b]) < threshold
+    return _lsq_plane(x[near]) if near.sum() >= 3 else None
+
+
+def plane_pieces(points: np.ndarray, inliers: np.ndarray, threshold: float, rng=None, most: int = 3,
+                 rounds: int = 4) -> list[PlanePiece] | None:
+    """The planes the instance's inliers lie on: the one of plane_piece, or, where no one plane
+    holds SHARE of them, up to `most` planes that together do, each of them LARGER times its share
+    of the inliers (a large sphere wedged into a room's corner touches the floor and two walls).
+    None when the inliers are not pieces of planes."""
+    one = plane_piece(points, inliers, threshold, rounds)
+    if one is not None:
+        return [one]
+    rng = rng if rng is not None else np.random.default_rng(0)
+    full = points
+    if len(points) > DECIDE_POINTS:
+        pick = _decide_pick(len(points))
+        points, inliers = np.take(points, pick, axis=0), inliers[pick]
+    n_in = int(inliers.sum())
+    if n_in < 10:
+        return None
+    left, covered, found = inliers.copy(), np.zeros(len(points), bool), []
+    for _ in range(most):
+        if left.sum() < 10:
+            break
+        plane = _ransac_plane(points[left], threshold, rng)
+        if plane is None:
+            break
+        c, n = plane
+        x = points[left]
+        r = _dist(x, c, n)
+        c, n, tol = _extend(points, c, n, max(3 * _mad(r[r < threshold]), threshold), threshold, rounds)
+        band = _dist(points, c, n) < tol
+        on = int((band & inliers).sum())
+        if _too_thick(points, n, tol, threshold) or on < 0.1 * n_in or not _holds_more(points, band, tol, on):
+            break
+        found.append((c, n, tol, on))
+        covered |= band & inliers
+        left = inliers & ~covered
+    share = float(covered.sum()) / n_in
+    if len(found) < 2 or share < SHARE:
+        return None
+    return [PlanePiece(c, n, tol, _dist(full, c, n) < tol, on / n_in) for c, n, tol, on in found]

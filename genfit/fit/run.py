@@ -1,7 +1,6 @@
 """fit(problem, cloud, config) -> FitResult: noise level, global search, polish, instances."""
 from __future__ import annotations
 
-import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -9,12 +8,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from genfit.cloud import Cloud
-from genfit.noise import METHOD as NOISE_METHOD, estimate_noise
+from genfit.noise import METHOD as NOISE_METHOD, estimate_noise, noise_scale
 from genfit.diagnostics import FitFailure, InputError
 from genfit.fit.objective import (CULL_SIGMAS, background_density, batch_violation, box_volume, culled_value,
                                   make_objective, native_of, sigma_for_noise, single_ok, sqdistances)
-from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_piece
+from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_pieces
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
+from genfit.fit.hypotheses import (AGREE_RULE as HYPOTHESES_AGREE_RULE, RULE as HYPOTHESES_RULE, curved_kind,
+                                   regions, self_check)
 from genfit.fit.compose import composed_search
 from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
                              chance_inliers, doubt, sibling_bounds)
@@ -83,13 +84,15 @@ def _near(problem: FitProblem, theta, points, cut: float) -> np.ndarray:
 
 def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig, rng,
             grid: CellGrid | None = None, bounds: tuple[np.ndarray, np.ndarray] | None = None,
-            give_up: bool = False) -> dict:
+            give_up: bool = False, hypotheses: bool = True) -> dict:
     """One instance: DE with annealed sigma on a subsample, then polish of the best distinct members.
     grid: `points` bucketed (fit.grid), for the passes over all of them. bounds: (lo, hi) within
     the problem's own for the global search alone (fit.auto.sibling_bounds); the polish ranges
     over the problem's bounds, so a size the data want outside the narrowed range gets there.
     give_up: where the search found nothing (GIVE_UP_RULE), its best is returned unpolished
-    (run["unpolished"]): --instances auto's last searches, whose polish cost 2-3x a real row's."""
+    (run["unpolished"]): --instances auto's last searches, whose polish cost 2-3x a real row's.
+    hypotheses: the model also searched on regions drawn from the data (fit.hypotheses), whose
+    results join the DE's candidates; run["source"] says where the winner came from."""
     obj = make_objective(problem, cfg.objective)
     lo, hi = problem.spec.bounds()
     slo, shi = bounds if bounds is not None else (lo, hi)
@@ -159,6 +162,15 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         return float(obj.value(theta, nr.points, sigma_f ** 2, rho_all)) + nr.n_far
 
     cands = distinct(pop, en, lo, hi, cfg.candidates)
+    sources = ["parameter box (differential evolution)"] * len(cands)
+    check = hypotheses and curved_kind(problem) is not None
+    if check:  # normals at the scale the noise is read at (a LiDAR ring's 16 points are a ribbon)
+        scale = noise_scale(points, rng)
+        neighbours = scale.neighbours if scale is not None else 16
+        for reg in regions(problem, points, eps, rng, neighbours):
+            local = fit_one(problem, reg.points, eps, replace(cfg, candidates=1, progress=None), rng, hypotheses=False)
+            cands.append(local["theta"])
+            sources.append(reg.source)
     if give_up and _found_nothing(problem, cands, sub, de_sched[-1]):
         best, best_v = pop[0], at_noise(pop[0])
         if warm is not None:
@@ -167,7 +179,6 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched, "search_s": t1 - t0,
                 "polish_s": time.perf_counter() - t1, "history": history, "unpolished": True}
     polish_sched = [s for s in sched if s <= de_sched[-1]]
-    best, best_v = None, math.inf
     # candidates are polished and compared on a larger subsample; the winner alone on every point
     psub = points if len(points) <= cfg.polish_subsample else \
         points[rng.choice(len(points), cfg.polish_subsample, replace=False)]
@@ -192,9 +203,11 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     # the candidates are independent: two threads polish them side by side (XLA releases the GIL
     # while it evaluates), and the first best wins whatever the scheduling
     with ThreadPoolExecutor(max_workers=POLISH_THREADS) as ex:
-        for theta, v in ex.map(candidate, cands):
-            if v < best_v:
-                best, best_v = theta, v
+        done = list(ex.map(candidate, cands))
+    values = [v for _, v in done]
+    k, agree, doubtful = (self_check(problem, [t for t, _ in done], values, psub, INLIER_SIGMAS * sigma_f, neighbours,
+                                     rng) if check else (int(np.argmin(values)), None, None))
+    best, source = done[k][0], sources[k]
     best = final_polish(problem, obj, moves, best, points, psub, grid, sigma_f, rho_all, lo, hi, integ, history)
     best_v = at_noise(best)
     if warm is not None:
@@ -202,7 +215,9 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     t2 = time.perf_counter()
     history.append({"stage": "polish", "sigma": sigma_f, "objective": best_v})
     return {"theta": best, "value": best_v, "sigma": sigma_f, "schedule": sched,
-            "search_s": t1 - t0, "polish_s": t2 - t1, "history": history}
+            "search_s": t1 - t0, "polish_s": t2 - t1, "history": history, "source": source,
+            **({"normal_agreement": agree} if agree is not None else {}),
+            **({"doubtful": doubtful} if doubtful else {})}
 
 
 def _found_nothing(problem: FitProblem, cands: list[np.ndarray], sub: np.ndarray, sigma: float) -> bool:
@@ -326,13 +341,14 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
             by_chance, by_background = auto_rejects(n_in, chance, background) if auto else (False, False)
             rejected = n_in < cfg.min_inliers or by_chance or by_background
             # a curved candidate lying on a big plane (a roller on a table): see fit.degenerate
-            piece = None if rejected or attempt == MAX_PLANES_OUT or not has_curved_parts(problem.parts(run["theta"])) \
-                else plane_piece(remaining, near, thr)
-            if piece is None:
+            pieces = None if rejected or attempt == MAX_PLANES_OUT or not has_curved_parts(problem.parts(run["theta"])) \
+                else plane_pieces(remaining, near, thr, rng)
+            if pieces is None:
                 break
-            planes_out.append({"instance": idx, **piece.to_dict(cloud.offset)})
-            _say(cfg, f"instance {idx}: took out a plane of {int(piece.band.sum())} points (the candidate lay on it)")
-            pool.take_out(piece.band)
+            for piece in pieces:
+                planes_out.append({"instance": idx, **piece.to_dict(cloud.offset)})
+                _say(cfg, f"instance {idx}: took out a plane of {int(piece.band.sum())} points (the candidate lay on it)")
+            pool.take_out(np.logical_or.reduce([piece.band for piece in pieces]))
             remaining = pool.points
             if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
                 if not instances:
@@ -378,7 +394,10 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                  "inlier_threshold": INLIER_SIGMAS * sigma_for_noise(eps)}
     timing = {"total_s": t_end - t_start, "search_s": sum(r["search_s"] for r in runs),
               "polish_s": sum(r["polish_s"] for r in runs)}
-    return FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
+    doubts = [f"{inst.id}: no candidate passed the self-check (settings.sources.check); this one is the best by the "
+              f"objective, but {run['doubtful']}: it may be an accidental fit through other surfaces (narrow --bound "
+              f"or --roi to the object)" for inst, run in zip(instances, runs) if run.get("doubtful")]
+    result = FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
                      settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample,
                                "grid_culling": pool.describe(),
                                **({"auto_stop": {**stop, "rule": AUTO_RULE}}
@@ -389,4 +408,10 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                   if duplicates else {}),
                                **({"restarts": {"rule": RESTART_RULE, "siblings": SIBLING_RULE, "searches": restarts}}
                                   if restarts else {}),
-                               **({"gave_up": {"rule": GIVE_UP_RULE, "instances": gave_up}} if gave_up else {})})
+                               **({"gave_up": {"rule": GIVE_UP_RULE, "instances": gave_up}} if gave_up else {}),
+                               "sources": {"rule": HYPOTHESES_RULE, "check": HYPOTHESES_AGREE_RULE,
+                                           "instances": [{"instance": inst.id, "source": run.get("source")}
+                                                         for inst, run in zip(instances, runs)]}})
+    if doubts:
+        result.status.setdefault("warnings", []).extend(doubts)
+    return result
