@@ -24,9 +24,9 @@ import numpy as np
 from genfit.fit.degenerate import plane_piece
 
 SAMPLE = 10_000      # points the hypotheses are drawn and scored on
-DRAWS = 3000         # minimal samples per search
+DRAWS = 8000         # minimal samples per search
 REGIONS = 3          # best distinct hypotheses searched by the model
-RESCORE = 100        # hypotheses scored again on the whole sample
+RESCORE = 200        # hypotheses scored again on the whole sample
 NORMAL_COS = 0.9     # a point supports a hypothesis when its normal is within ~25 deg of the surface's
 MARGIN = 0.25        # a region holds the points within this share of the radius beyond the inliers
 MIN_SUPPORT = 30     # of the sample: fewer is no hypothesis
@@ -97,6 +97,34 @@ def normals_at(points: np.ndarray, sample: np.ndarray, neighbours: int, rng) -> 
     nb = nb - nb.mean(axis=1, keepdims=True)
     _, vec = np.linalg.eigh(np.matmul(nb.transpose(0, 2, 1), nb))
     return vec[:, :, 0]
+
+
+PLANE_SHARE = 0.03   # a plane holding this share of the sample is a large one (hypotheses' first points avoid it)
+MAX_PLANES = 10
+
+
+def _on_large_planes(sample: np.ndarray, normals: np.ndarray, tol: float, rng, draws: int = 300) -> np.ndarray:
+    """Bool over the sample: on one of up to MAX_PLANES planes that each hold PLANE_SHARE of it
+    (RANSAC: three points, inliers within tol whose normals agree)."""
+    on = np.zeros(len(sample), bool)
+    for _ in range(MAX_PLANES):
+        left = np.flatnonzero(~on)
+        if len(left) < 3:
+            break
+        i = left[rng.integers(len(left), size=(draws, 3))]
+        n = np.cross(sample[i[:, 1]] - sample[i[:, 0]], sample[i[:, 2]] - sample[i[:, 0]])
+        norm = np.linalg.norm(n, axis=1)
+        keep = norm > 1e-12
+        n, p0 = n[keep] / norm[keep, None], sample[i[keep, 0]]
+        few = left[rng.choice(len(left), size=min(len(left), 2000), replace=False)]
+        hit = (np.abs(sample[few] @ n.T - np.einsum("ij,ij->i", p0, n)) < tol) & \
+            (np.abs(normals[few] @ n.T) > NORMAL_COS)
+        b = int(np.argmax(hit.sum(0)))
+        band = (np.abs((sample - p0[b]) @ n[b]) < tol) & (np.abs(normals @ n[b]) > NORMAL_COS) & ~on
+        if band.sum() < PLANE_SHARE * len(sample):
+            break
+        on |= band
+    return on
 
 
 def _spheres(p1, n1, p2, n2):
@@ -171,7 +199,11 @@ def regions(problem, points: np.ndarray, eps: float, rng, neighbours: int | None
     normals = normals_at(points, sample, neighbours, rng)
     from scipy.spatial import cKDTree
     tree = cKDTree(sample)
-    i1 = rng.integers(len(sample), size=DRAWS)
+    # the first point off the scan's large planes (walls, floor, table tops hold most points, and
+    # the curved object a few per cent of them), as CGAL's detection takes planes first
+    off = np.flatnonzero(~_on_large_planes(sample, normals, 3 * eps, rng))
+    pool1 = off if len(off) >= MIN_SUPPORT else np.arange(len(sample))
+    i1 = pool1[rng.integers(len(pool1), size=DRAWS)]
     reach = 2 * min(r_hi, float(np.linalg.norm(np.ptp(sample, axis=0))))
     # the second point among the first's neighbours within the largest diameter (local draws: an
     # object of 1% of the scan is drawn twice in 1e-4 of global pairs)
@@ -192,8 +224,8 @@ def regions(problem, points: np.ndarray, eps: float, rng, neighbours: int | None
     if not good.any():
         return []
     c, a, r = c[good], a[good], r[good]
-    # scored on a fifth of the sample first, the best RESCORE again on all of it
-    few = rng.choice(len(sample), size=min(len(sample), SAMPLE // 5), replace=False)
+    # scored on half the sample first, the best RESCORE again on all of it
+    few = rng.choice(len(sample), size=min(len(sample), SAMPLE // 2), replace=False)
     first, fbg = _support(kind, sample[few], normals[few], c, a, r, tol, background=True)
     top = np.argsort(-(first - 2 * fbg - 5 * np.sqrt(fbg)))[:RESCORE]  # by how far they stand out of their background
     c, a, r = c[top], a[top], r[top]
@@ -223,12 +255,14 @@ def regions(problem, points: np.ndarray, eps: float, rng, neighbours: int | None
     return out
 
 
-AGREE = 0.5  # a candidate whose inliers' normals agree with its surface's for under half of them is accidental
+AGREE = 0.3  # a candidate whose inliers' normals agree with its surface's for under this share of them is accidental
+CENTRAL = 0.55  # ... as is one with under this share of its inliers within a third of the inlier distance
 AGREE_RULE = (f"a candidate of one curved primitive whose surface normals at its inliers turn less than a 12 deg cap's "
               f"shows no curvature (a wall seen as a huge sphere); one cuts through other surfaces (a sphere wedged between a wall "
               f"and a box collects the bands where it crosses them) when its inliers' normals (from neighbourhoods "
               f"at the noise estimate's scale) lie within ~37 deg of its own surface normal for under {AGREE:.0%} of "
-              f"them, or when they are no more than 2 b + 5 sqrt(b), b its background (the points 1 to 4 inlier "
+              f"them, when under {CENTRAL:.0%} of them lie within a third of the inlier distance (Gaussian noise "
+              f"about a surface puts ~75% there; the bands where other surfaces cross it, filled evenly, ~33%), or when they are no more than 2 b + 5 sqrt(b), b its background (the points 1 to 4 inlier "
               f"distances out, / 3): such a candidate wins only where none stands out and agrees")
 
 
@@ -279,20 +313,45 @@ def stands_out(problem, theta, points: np.ndarray, threshold: float) -> bool:
     return n_in >= max(MIN_SUPPORT, 2 * b + 5 * np.sqrt(b))
 
 
-def self_check(problem, thetas, values, points: np.ndarray, threshold: float, neighbours: int, rng):
+def self_check(problem, thetas, values, points: np.ndarray, threshold: float, eps: float, neighbours: int, rng):
     """(index of the winner, its normal agreement, why it is doubtful or None) among polished
     candidates (AGREE_RULE): the lowest objective among those whose normals agree with the data,
-    that stand out of their background and are no piece of planes; the lowest of all, doubtful,
-    where none is."""
+    whose inliers crowd about the surface as noise does, that stand out of their background and are no piece of
+    planes; the lowest of all, doubtful, where none is."""
     from genfit.fit.degenerate import plane_pieces
     from genfit.fit.objective import sqdistances
-    shares = [agreement(problem, t, points, threshold, neighbours, rng) for t in thetas]
-    clear = [stands_out(problem, t, points, threshold) and
-             plane_pieces(points, sqdistances(problem, t, points) < threshold * threshold, threshold, rng) is None
-             for t in thetas]
-    ok = [a >= AGREE and c for a, c in zip(shares, clear)]
+    whys = []
+    for t in thetas:
+        d2 = sqdistances(problem, t, points)
+        inl = d2 < threshold * threshold
+        share = agreement(problem, t, points, threshold, neighbours, rng)
+        central = float(np.mean(d2[inl] < (threshold / 3) ** 2)) if inl.any() else 0.0
+        whys.append((share, f"its normals agree with the data's at {share:.0%} of its inliers" if share < AGREE else
+                     f"only {central:.0%} of its inliers lie within a third of the inlier distance (a surface's "
+                     f"Gaussian scatter puts ~75% there, a band of other surfaces crossing it ~33%)"
+                     if central < CENTRAL else
+                     "it does not stand out of the points around it" if not stands_out(problem, t, points, threshold)
+                     else "its inliers lie on planes of the scan"
+                     if plane_pieces(points, inl, threshold, rng) is not None else None))
+    ok = [why is None for _, why in whys]
     v = np.where(ok, values, np.inf) if any(ok) else np.asarray(values, float)
     k = int(np.argmin(v))
-    why = None if ok[k] else (f"its normals agree with the data's at {shares[k]:.0%} of its inliers" if shares[k] < AGREE
-                              else "its inliers lie on planes of the scan or do not stand out of the points around it")
-    return k, shares[k], why
+    return k, whys[k][0], whys[k][1]
+
+
+def region_bounds(problem, reg: Region) -> tuple[np.ndarray, np.ndarray]:
+    """The problem's bounds with every parameter that locates the object (a centre, a base:
+    its declared range reads the scan's coordinates) narrowed to the region's box grown by 1.5x
+    the drawn radius: the model's search on a region of 300 points must not range over the room."""
+    lo, hi = (b.copy() for b in problem.spec.bounds())
+    box_lo = reg.points.min(axis=0) - 1.5 * reg.radius
+    box_hi = reg.points.max(axis=0) + 1.5 * reg.radius
+    k = 0
+    for p in problem.spec.free:
+        if p.located and p.type in ("vec2", "vec3"):
+            s = slice(k, k + p.size)
+            nlo, nhi = np.maximum(lo[s], box_lo[:p.size]), np.minimum(hi[s], box_hi[:p.size])
+            if np.all(nlo < nhi):
+                lo[s], hi[s] = nlo, nhi
+        k += p.size
+    return lo, hi

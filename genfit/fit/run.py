@@ -15,7 +15,7 @@ from genfit.fit.objective import (CULL_SIGMAS, background_density, batch_violati
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_pieces
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.hypotheses import (AGREE_RULE as HYPOTHESES_AGREE_RULE, RULE as HYPOTHESES_RULE, curved_kind,
-                                   regions, self_check)
+                                   region_bounds, regions, self_check)
 from genfit.fit.compose import composed_search
 from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
                              chance_inliers, doubt, sibling_bounds)
@@ -168,7 +168,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
         scale = noise_scale(points, rng)
         neighbours = scale.neighbours if scale is not None else 16
         for reg in regions(problem, points, eps, rng, neighbours):
-            local = fit_one(problem, reg.points, eps, replace(cfg, candidates=1, progress=None), rng, hypotheses=False)
+            local = fit_one(problem, reg.points, eps, replace(cfg, candidates=1, progress=None), rng,
+                            bounds=region_bounds(problem, reg), hypotheses=False)
             cands.append(local["theta"])
             sources.append(reg.source)
     if give_up and _found_nothing(problem, cands, sub, de_sched[-1]):
@@ -205,8 +206,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     with ThreadPoolExecutor(max_workers=POLISH_THREADS) as ex:
         done = list(ex.map(candidate, cands))
     values = [v for _, v in done]
-    k, agree, doubtful = (self_check(problem, [t for t, _ in done], values, psub, INLIER_SIGMAS * sigma_f, neighbours,
-                                     rng) if check else (int(np.argmin(values)), None, None))
+    k, agree, doubtful = (self_check(problem, [t for t, _ in done], values, psub, INLIER_SIGMAS * sigma_f, eps,
+                                     neighbours, rng) if check else (int(np.argmin(values)), None, None))
     best, source = done[k][0], sources[k]
     best = final_polish(problem, obj, moves, best, points, psub, grid, sigma_f, rho_all, lo, hi, integ, history)
     best_v = at_noise(best)
