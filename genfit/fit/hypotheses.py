@@ -257,13 +257,15 @@ def regions(problem, points: np.ndarray, eps: float, rng, neighbours: int | None
 
 AGREE = 0.3  # a candidate whose inliers' normals agree with its surface's for under this share of them is accidental
 CENTRAL = 0.55  # ... as is one with under this share of its inliers within a third of the inlier distance
-AGREE_RULE = (f"a candidate of one curved primitive whose surface normals at its inliers turn less than a 12 deg cap's "
-              f"shows no curvature (a wall seen as a huge sphere); one cuts through other surfaces (a sphere wedged between a wall "
-              f"and a box collects the bands where it crosses them) when its inliers' normals (from neighbourhoods "
-              f"at the noise estimate's scale) lie within ~37 deg of its own surface normal for under {AGREE:.0%} of "
-              f"them, when under {CENTRAL:.0%} of them lie within a third of the inlier distance (Gaussian noise "
-              f"about a surface puts ~75% there; the bands where other surfaces cross it, filled evenly, ~33%), or when they are no more than 2 b + 5 sqrt(b), b its background (the points 1 to 4 inlier "
-              f"distances out, / 3): such a candidate wins only where none stands out and agrees")
+AGREE_RULE = (f"the polished candidates of a model of one curved primitive are judged before the objective picks "
+              f"one: it is accidental when its inliers' normals (at the noise estimate's scale) lie within ~37 deg of "
+              f"its own for under {AGREE:.0%} of them (0 where its normals there turn less than a 12 deg cap's: a "
+              f"wall seen as a huge sphere), when they are no more than 2 b + 5 sqrt(b), b the points 1 to 4 inlier "
+              f"distances out / 3, or when they lie on planes of the scan; and it ranks below the others when under "
+              f"{CENTRAL:.0%} of them lie within a third of the inlier distance (Gaussian noise puts ~75% there, "
+              f"bands of crossing surfaces ~33%, a real object that is no ideal shape in between). The lowest "
+              f"objective among those that pass wins; where none passes, the lowest of all, reported when it failed "
+              f"one of the first three")
 
 
 def model_normals(problem, theta, pts: np.ndarray, h: float) -> np.ndarray:
@@ -315,28 +317,28 @@ def stands_out(problem, theta, points: np.ndarray, threshold: float) -> bool:
 
 def self_check(problem, thetas, values, points: np.ndarray, threshold: float, eps: float, neighbours: int, rng):
     """(index of the winner, its normal agreement, why it is doubtful or None) among polished
-    candidates (AGREE_RULE): the lowest objective among those whose normals agree with the data,
-    whose inliers crowd about the surface as noise does, that stand out of their background and are no piece of
-    planes; the lowest of all, doubtful, where none is."""
+    candidates, by AGREE_RULE."""
     from genfit.fit.degenerate import plane_pieces
     from genfit.fit.objective import sqdistances
-    whys = []
+    whys = []  # (share, why it fails, whether that makes a winner doubtful)
+    rng = np.random.default_rng(0)  # the checks' own draws: judging candidates must not move the search's stream
     for t in thetas:
         d2 = sqdistances(problem, t, points)
         inl = d2 < threshold * threshold
         share = agreement(problem, t, points, threshold, neighbours, rng)
         central = float(np.mean(d2[inl] < (threshold / 3) ** 2)) if inl.any() else 0.0
-        whys.append((share, f"its normals agree with the data's at {share:.0%} of its inliers" if share < AGREE else
-                     f"only {central:.0%} of its inliers lie within a third of the inlier distance (a surface's "
-                     f"Gaussian scatter puts ~75% there, a band of other surfaces crossing it ~33%)"
-                     if central < CENTRAL else
-                     "it does not stand out of the points around it" if not stands_out(problem, t, points, threshold)
-                     else "its inliers lie on planes of the scan"
-                     if plane_pieces(points, inl, threshold, rng) is not None else None))
-    ok = [why is None for _, why in whys]
+        hard = [f"its normals agree with the data's at {share:.0%} of its inliers" if share < AGREE else None,
+                "it does not stand out of the points around it" if not stands_out(problem, t, points, threshold) else None,
+                "its inliers lie on planes of the scan" if plane_pieces(points, inl, threshold, rng) is not None else None]
+        hard = [h for h in hard if h]
+        soft = f"only {central:.0%} of its inliers lie within a third of the inlier distance" if central < CENTRAL else None
+        whys.append((share, hard[0] if hard else soft, bool(hard)))
+    ok = [why is None for _, why, _ in whys]
     v = np.where(ok, values, np.inf) if any(ok) else np.asarray(values, float)
     k = int(np.argmin(v))
-    return k, whys[k][0], whys[k][1]
+    # a real object that is no ideal shape (a mug: 0.28 mm about its cylinder where the table's noise
+    # is 0.17 mm) fills its inlier band as evenly as crossing surfaces do: that ranks, it does not warn
+    return k, whys[k][0], whys[k][1] if whys[k][2] else None
 
 
 def region_bounds(problem, reg: Region) -> tuple[np.ndarray, np.ndarray]:

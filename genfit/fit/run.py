@@ -15,7 +15,7 @@ from genfit.fit.objective import (CULL_SIGMAS, background_density, batch_violati
 from genfit.fit.degenerate import PLANE_RULE, has_curved_parts, plane_pieces
 from genfit.fit.grid import MIN_CULL_POINTS, CellGrid
 from genfit.fit.hypotheses import (AGREE_RULE as HYPOTHESES_AGREE_RULE, RULE as HYPOTHESES_RULE, curved_kind,
-                                   region_bounds, regions, self_check)
+                                   region_bounds, regions, self_check, stands_out)
 from genfit.fit.compose import composed_search
 from genfit.fit.auto import (AUTO_RULE, DUPLICATE_RULE, NOTHING, REJECTED, RESTART_RULE, SIBLING_RULE, auto_rejects,
                              chance_inliers, doubt, sibling_bounds)
@@ -357,7 +357,7 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
                                      "scan, and once the planes are taken out too few points are left",
                                      file=cloud.path, hint="the scan may hold only planar structure; check --roi")
                 break
-            run = search(remaining)
+            run = {**search(remaining), "after_planes": True}
         if len(remaining) < max(cfg.min_inliers, problem.spec.dim + 1):
             break
         if rejected:
@@ -398,6 +398,12 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     doubts = [f"{inst.id}: no candidate passed the self-check (settings.sources.check); this one is the best by the "
               f"objective, but {run['doubtful']}: it may be an accidental fit through other surfaces (narrow --bound "
               f"or --roi to the object)" for inst, run in zip(instances, runs) if run.get("doubtful")]
+    whole = points if len(points) <= 200_000 else points[rng.choice(len(points), 200_000, replace=False)]
+    doubts += [f"{inst.id}: on the whole scan it does not stand out of the points around it (2 b + 5 sqrt(b), b the "
+               f"points 1 to 4 inlier distances from it, / 3): it was found once planes had been taken out "
+               f"(settings.planes_taken_out), and may be made of what they left (narrow --bound or --roi to the object)"
+               for inst, run in zip(instances, runs) if run.get("after_planes") and not run.get("doubtful")
+               and not stands_out(problem, run["theta"], whole, INLIER_SIGMAS * run["sigma"])]
     result = FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
                      settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample,
                                "grid_culling": pool.describe(),
