@@ -26,6 +26,7 @@ GROWTH = 1.25     # ... whose thickness grows by less than this at the next scal
 FLOOR = 1e-5      # of the scan diagonal: the noise of a cloud with no measurable thickness
 BASE_K = (16, 32, 64)
 MIN_POOL = 400    # a subsample smaller than this is no scale
+BLOCK_NEIGHBOURS = 150_000  # a block pool thinned to at least this many points still serves a scale
 # median robust spread about the quadric of a k-point neighbourhood of a plane with Gaussian noise s,
 # as a fraction of s, once the neighbourhood is WIDE (measured on synthetic planes)
 _BIAS = {16: 0.755, 32: 0.89, 64: 0.952}
@@ -63,11 +64,13 @@ def _residual_spread(nb: np.ndarray, vec: np.ndarray) -> np.ndarray:
     return spread
 
 
-def _scale(pool: np.ndarray, queries: np.ndarray, k: int, neighbours: int) -> Scale:
-    from scipy.spatial import cKDTree
-    tree = cKDTree(pool, balanced_tree=False, compact_nodes=False)  # 2x faster to build, same answers
-    _, idx = tree.query(queries, k=k)
-    nb = pool[idx]
+def _scale(pool: np.ndarray, queries: np.ndarray, k: int, neighbours: int, idx: np.ndarray | None = None) -> Scale:
+    """The scale of the k nearest points of `pool` around each query (idx: their indices, nearest
+    first, when already known)."""
+    if idx is None:
+        from scipy.spatial import cKDTree
+        _, idx = cKDTree(pool, balanced_tree=False, compact_nodes=False).query(queries, k=k)  # 2x faster to build
+    nb = pool[idx[:, :k]]
     nb = nb - nb.mean(axis=1, keepdims=True)
     ev, vec = np.linalg.eigh(np.einsum("mki,mkj->mij", nb, nb) / k)
     thick = _residual_spread(nb, vec)
@@ -83,14 +86,24 @@ def scales(points: np.ndarray, rng: np.random.Generator, m: int = 2000, blocks=N
         pool, q = blocks(rng, m) if blocks is not None else _blocks(points, rng, m)
     else:
         pool, q = points, points[rng.choice(n, size=min(m, n), replace=False)]
+    from scipy.spatial import cKDTree
+    k_max = max(k for k in BASE_K if k < len(pool)) if len(pool) > BASE_K[0] else 0
+    if not k_max:
+        return
+    _, idx = cKDTree(pool, balanced_tree=False, compact_nodes=False).query(q, k=k_max)  # one query for the three
     for k in BASE_K:
         if len(pool) <= k:
             return
-        yield _scale(pool, q, k, k)
+        yield _scale(pool, q, k, k, idx)
     factor = 2
     while n // factor >= MIN_POOL:
-        sub = points[rng.choice(n, size=n // factor, replace=False)]
-        yield _scale(sub, sub[rng.choice(len(sub), size=min(m, len(sub)), replace=False)], 64, 64 * factor)
+        if len(pool) < n and len(pool) // factor >= BLOCK_NEIGHBOURS:
+            # blocks: their 3 x 3 x 3 cells of ~64 points still hold a sparser pool's 64 nearest
+            sub = pool[rng.choice(len(pool), size=len(pool) // factor, replace=False)]
+            yield _scale(sub, q, 64, 64 * factor)
+        else:
+            sub = points[rng.choice(n, size=n // factor, replace=False)]
+            yield _scale(sub, sub[rng.choice(len(sub), size=min(m, len(sub)), replace=False)], 64, 64 * factor)
         factor *= 2
         if 64 * factor > n:
             return

@@ -189,6 +189,8 @@ def plane_pieces(points: np.ndarray, inliers: np.ndarray, threshold: float, rng=
         c, n = plane
         x = points[left]
         r = _dist(x, c, n)
+        if (r < threshold).sum() < (SHARE / most if not found else 0.1) * n_in:
+            break  # too little of the inliers on it for `most` planes to hold SHARE (a column's strip)
         c, n, tol = _extend(points, c, n, max(3 * _mad(r[r < threshold]), threshold), threshold, rounds)
         band = _dist(points, c, n) < tol
         on = int((band & inliers).sum())
