@@ -208,3 +208,14 @@ def test_vector_sizes_and_scan_sized_ranges_are_checked_too():
     sphere = compile_problem(load_model("stdlib:sphere"), scan, bounds={"radius": (0.1, 1.0)})
     (w,) = at_bounds(sphere.spec, [Instance("Sphere_0", dict(center=[0.0, 0.0, 0.0], radius=0.1), {}, 0.0, 9, 0.01, [])])
     assert "radius = 0.1 m is at the lower end of its range 0.1 .. 1 m" in w
+
+
+def test_finding_nothing_is_exit_3_with_nothing_written(tmp_path):
+    """A cloud of 10 points holds no instance of 30 inliers: exit 3 and a message that says so,
+    not exit 0 with '0 instance(s)' and an empty model.step."""
+    from genfit.writers import write_cloud
+    write_cloud(tmp_path / "ten.ply", np.random.default_rng(0).uniform(-1, 1, (10, 3)))
+    r = run_cli("fit", "stdlib:sphere", tmp_path / "ten.ply", "-o", tmp_path / "o")
+    assert r.returncode == 3, r.stderr
+    assert "no instance of Sphere found: 10 points, fewer than the 30 an instance needs" in r.stderr
+    assert not (tmp_path / "o" / "result.json").exists() and not (tmp_path / "o" / "model.step").exists()

@@ -382,6 +382,10 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
         inst = pool.take_instance(problem, run["theta"], eps, run["sigma"], len(instances))
         instances.append(inst)
         runs.append(run)
+    if not instances:  # nothing was ever searched for: too few points left
+        raise FitFailure(f"no instance of {problem.model} found: {len(pool.points)} points, fewer than the "
+                         f"{max(cfg.min_inliers, problem.spec.dim + 1)} an instance needs",
+                         file=cloud.path, hint="check --roi and the cloud")
     t_end = time.perf_counter()
     robust = cfg.objective == "robust"
     prior = {"rho": background_density(points, len(points)),
