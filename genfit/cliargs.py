@@ -8,6 +8,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+def _path(text: str) -> Path:
+    """A path option's value; an empty one would name the current folder."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path")
+    return Path(text)
+
+
 # Each subcommand's arguments: (flags or name, add_argument's keywords). A name is positional.
 _LIST = dict(action="append", default=[])
 ARGS = {
@@ -19,11 +26,11 @@ ARGS = {
                (("--noise",), dict(type=float, default=0.0, help="Gaussian noise along the normals, m")),
                (("--outliers",), dict(type=float, default=0.0, help="fraction of uniform outliers")),
                (("--seed",), dict(type=int, default=0)),
-               (("-o",), dict(dest="output", type=Path, required=True, help="output cloud (.ply, .xyz)"))],
+               (("-o",), dict(dest="output", type=_path, required=True, help="output cloud (.ply, .xyz)"))],
     "fit": [("args", dict(nargs="+", metavar="MODEL... CLOUD",
                           help="one or more models (.gm files, stdlib:NAME, or a mesh file (STL/OBJ/PLY/OFF) as a "
                                "rigid template), then the cloud (PLY, PCD, XYZ/PTS/CSV, LAS/LAZ or E57)")),
-            (("-o",), dict(dest="outdir", type=Path, default=Path("out"), help="output folder")),
+            (("-o",), dict(dest="outdir", type=_path, default=Path("out"), help="output folder")),
             (("--set",), dict(_LIST, metavar="NAME=VALUE", help="fix a parameter")),
             (("--bound",), dict(_LIST, metavar="NAME=LO..HI", help="search a parameter within these bounds")),
             (("--noise",), dict(default="auto", help="noise level EPS (m) or auto")),
@@ -56,7 +63,7 @@ ARGS = {
                   (("--span",), dict(type=float, default=10.0,
                                      help="half-range in standard errors (or 5% of the bounds)")),
                   (("--steps",), dict(type=int, default=41, help="samples per axis")),
-                  (("-o",), dict(dest="out", type=Path, default=Path("landscape.png"),
+                  (("-o",), dict(dest="out", type=_path, default=Path("landscape.png"),
                                  help="the PNG (values go beside it as .json)")),
                   (("--metric",), dict(default=None, help="default: the fit's own")),
                   (("--instance",), dict(type=int, default=0, help="which instance of result.json")),
@@ -64,22 +71,22 @@ ARGS = {
     "export": [("result", dict(metavar="RESULT", help="a result.json")),
                (("--to",), dict(default="step", help="formats, comma-separated: step,gltf,ifc,jsonld,deviation,html "
                                 "or all")),
-               (("-o",), dict(dest="outdir", type=Path, default=None, help="output folder (default: beside result)")),
+               (("-o",), dict(dest="outdir", type=_path, default=None, help="output folder (default: beside result)")),
                (("--cloud",), dict(default=None, help="the scan, when it is no longer where result.json says "
                                    "(deviation, html)")),
                (("--base-iri",), dict(default=None, help="IRI prefix of the JSON-LD resources")),
                (("--ns",), dict(_LIST, metavar="PREFIX=IRI", help="a JSON-LD namespace (crm, crmdig, prov, genfit)"))],
     "denoise": [("cloud", dict(metavar="CLOUD", help="a point cloud (any format genfit reads)")),
-                (("-o",), dict(dest="output", type=Path, required=True, help="output cloud (.ply or .xyz)")),
+                (("-o",), dict(dest="output", type=_path, required=True, help="output cloud (.ply or .xyz)")),
                 (("--iterations",), dict(type=int, default=4, help="passes of the weighted median filter")),
                 (("--voxel",), dict(default="auto", help="averaging grid (m), 0 none, auto: 2 noise levels")),
                 (("--std-ratio",), dict(type=float, default=2.0, help="statistical outlier removal threshold")),
                 (("--report",), dict(type=Path, default=None, help="write the figures as JSON"))],
     "mesh": [("cloud", dict(metavar="CLOUD", help="a (denoised) point cloud")),
-             (("-o",), dict(dest="output", type=Path, required=True, help="output mesh (.ply, .obj, .stl)")),
+             (("-o",), dict(dest="output", type=_path, required=True, help="output mesh (.ply, .obj, .stl)")),
              (("--report",), dict(type=Path, default=None, help="write the figures as JSON"))],
     "regularize": [("mesh", dict(metavar="MESH", help="a triangle mesh (.ply, .obj, .stl)")),
-                   (("-o",), dict(dest="output", type=Path, required=True, help="output mesh")),
+                   (("-o",), dict(dest="output", type=_path, required=True, help="output mesh")),
                    (("--model",), dict(default=None, help="a result.json: project onto its parts")),
                    (("--cloud",), dict(default=None, help="the scan the mesh was made from: refit the planes on its "
                                        "points (unbiased by the denoising)")),
@@ -90,7 +97,7 @@ ARGS = {
                    (("--report",), dict(type=Path, default=None, help="planes, lines and thresholds as JSON"))],
     "compare": [("mesh", dict(metavar="MESH", help="the mesh to judge")),
                 (("--reference",), dict(required=True, help="the true geometry as a mesh")),
-                (("-o",), dict(dest="outdir", type=Path, default=Path("compare"), help="output folder")),
+                (("-o",), dict(dest="outdir", type=_path, default=Path("compare"), help="output folder")),
                 (("--samples",), dict(type=int, default=200_000, help="points sampled on MESH"))],
 }
 SUMMARY = {"models": "list the standard models", "check": "parse and check a model",

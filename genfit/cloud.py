@@ -247,6 +247,10 @@ def read_cloud(path: str, roi: tuple[float, ...] | None = None, select: np.ndarr
         raise InputError(f"no usable points: {what}", file=path)
     if unit != 1.0:
         pts = pts * unit
+        with np.errstate(over="ignore", invalid="ignore"):
+            if not np.isfinite(np.sum(pts)):
+                raise InputError(f"the coordinates times the unit ({unit:g} m) are beyond floating point",
+                                 file=path, hint="check --cloud-unit")
     n_roi = 0
     if roi is not None:
         lo, hi = np.asarray(roi[:3], float), np.asarray(roi[3:], float)

@@ -27,6 +27,9 @@ RANKING_RULE = ("score = F + (k/2) ln N: BIC with the robust objective F (all N 
                 "noise level) read as -ln L in nats; k free parameters; lowest first")
 
 
+NOISE_MIN = 1e-7  # of the cloud's diagonal: float32's resolution of re-centred coordinates
+
+
 def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances, roi, objective, seed,
                 as_json, formats, settings_fn, roi_fn, values_fn, exclude=(), up=None, metric="data-to-model",
                 roi_points=None, template_samples=595, mesh_unit="1mm", cloud_unit="m") -> None:
@@ -42,7 +45,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
         import numpy as np
 
         from genfit.cloud import choose_origin
-        from genfit.noise import METHOD as NOISE_METHOD, estimate_noise
+        from genfit.noise import FLOOR as NOISE_FLOOR, METHOD as NOISE_METHOD, estimate_noise
         from genfit.fit.objective import OBJECTIVES
         from genfit.load import load_model
 
@@ -103,6 +106,11 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
             if eps > 0.1 * diag:  # a unit left out (5 for 5 mm), or the wrong cloud
                 raise UsageError(f"{eps:g} m is more than a tenth of the cloud's extent ({diag:.4g} m diagonal)",
                                  field="--noise", hint="a value without a unit is in metres: 5mm, 2cm")
+            if not eps >= NOISE_MIN * diag:  # below what the search's single-precision distances resolve
+                raise UsageError(f"{eps:g} m is less than {NOISE_MIN:g} of the cloud's extent ({diag:.4g} m "
+                                 "diagonal), below what the fit's single-precision distances resolve", field="--noise",
+                                 hint=f"give the sensor's noise, or leave --noise out (a noise-free sample gets "
+                                      f"{NOISE_FLOOR:g} of the diagonal)")
         noise_source = None
         if eps is None and len(models) > 1:  # one noise level for all candidates: their scores compare
             eps = estimate_noise(cloud.points - np.asarray(origin), np.random.default_rng(seed))

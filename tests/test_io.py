@@ -323,3 +323,22 @@ def test_cloud_in_millimetres_is_fitted_in_metres(tmp_path):
                 "-o", tmp_path / "x")
     assert r.returncode == 1 and "read in units of 0.001 m; this fit reads it in units of 1 m" in r.stderr
     assert "same --cloud-unit" in r.stderr and not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("args,code,message", [
+    (["--noise", "1e-300"], 2, "--noise: error: 1e-300 m is less than 1e-07 of the cloud's extent"),
+    (["--bound", "offset=0,0..1,1"], 2, "'offset' is a length: give 1 value at each end of the range, not 2"),
+    (["--cloud-unit", "1e308km"], 1, "the coordinates times the unit"),
+    (["-o", ""], 2, "argument -o: an empty path"),
+])
+def test_odd_option_values_are_clear_errors(tmp_path, args, code, message):
+    """Hardening rows 6 and 18: each had been an internal error (exit 4) or, for -o '', a fit
+    written into the current folder."""
+    from genfit.writers import write_cloud
+    rng = np.random.default_rng(0)
+    write_cloud(tmp_path / "p.ply", np.c_[rng.uniform(-1, 1, (2000, 2)), rng.normal(0, 0.01, 2000)])
+    out = ["-o", str(tmp_path / "o")] if "-o" not in args else []
+    r = run_cli("fit", "stdlib:plane", tmp_path / "p.ply", *out, *args, cwd=tmp_path)
+    assert r.returncode == code and message in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and "internal error" not in r.stderr
+    assert not (tmp_path / "o").exists() and not (tmp_path / "result.json").exists()

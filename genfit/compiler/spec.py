@@ -103,6 +103,11 @@ def build_spec(program: ir.Program, scan: ScanInfo | None, sets: dict[str, list[
             else:
                 raise
         if name in bounds:
+            for v in bounds[name]:
+                given = np.asarray(v, float).reshape(-1).size
+                if given not in (1, size):
+                    raise UsageError(f"'{name}' is a {p.type}: give {size} value{'s' if size > 1 else ''} at each "
+                                     f"end of the range, not {given}", field=f"--bound {name}")
             lo, hi = (np.asarray(_np(v, size)) for v in bounds[name])
             if p.type == "int":
                 lo, hi = np.ceil(lo), np.floor(hi)
