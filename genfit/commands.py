@@ -10,7 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from genfit.diagnostics import InputError, UsageError
-from genfit.inputs import check_outdir, length_unit, read_region
+from genfit.inputs import check_outdir, check_spread, length_unit, read_region
 from genfit.result import save_result
 
 
@@ -95,6 +95,7 @@ def fit_command(models, cloud_path, outdir: Path, sets, bounds, noise, instances
                                  file=cloud_path)
             cloud = replace(cloud, points=np.ascontiguousarray(cloud.points[~mask]))
             excluded.append(summary)
+        check_spread(cloud.points, cloud_path)
         level = None
         if up_v is not None:
             cloud, level = _level(cloud, up_v, seed)

@@ -342,3 +342,18 @@ def test_odd_option_values_are_clear_errors(tmp_path, args, code, message):
     assert r.returncode == code and message in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and "internal error" not in r.stderr
     assert not (tmp_path / "o").exists() and not (tmp_path / "result.json").exists()
+
+
+@pytest.mark.parametrize("points,message", [
+    (np.array([[1.0, 2.0, 3.0]]), "only 1 point: no surface to fit"),
+    (np.tile([[1.0, 2.0, 3.0]], (500, 1)), "all 500 points lie at one place"),
+    (np.c_[np.linspace(0, 1, 500), np.zeros(500), np.zeros(500)], "the 500 points lie along one line"),
+])
+def test_degenerate_clouds_are_errors_about_the_cloud(tmp_path, points, message):
+    """Hardening row 17: one point or identical points had blamed the model ('empty bounds for
+    offset'); a line of points had fitted a plane with exit 0."""
+    from genfit.writers import write_cloud
+    write_cloud(tmp_path / "c.ply", points)
+    r = run_cli("fit", "stdlib:plane", tmp_path / "c.ply", "-o", tmp_path / "o")
+    assert r.returncode == 1 and message in r.stderr and "c.ply" in r.stderr, r.stderr
+    assert "stdlib:plane" not in r.stderr and not (tmp_path / "o").exists()
