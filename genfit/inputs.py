@@ -70,14 +70,13 @@ def check_spread(points, path: str) -> None:
     about the cloud (a model's scan-relative ranges would be empty, and a fit underdetermined)."""
     import numpy as np
     from genfit.diagnostics import InputError
-    pts = points if len(points) <= 100_000 else points[np.random.default_rng(0).choice(len(points), 100_000, False)]
-    x = pts - pts.mean(axis=0)
-    sv = np.linalg.svd(x.T @ x, compute_uv=False) ** 0.5 if len(pts) > 1 else np.zeros(3)
-    scale = float(np.abs(points).max()) if len(points) else 0.0
     if len(points) < 3:
         raise InputError(f"only {len(points)} point{'s' if len(points) != 1 else ''}: no surface to fit", file=path,
                          hint="check the file and --roi")
-    if sv[0] <= 1e-12 * max(scale, 1e-300):
+    pts = points if len(points) <= 100_000 else points[np.random.default_rng(0).choice(len(points), 100_000, False)]
+    x = pts - pts.mean(axis=0)
+    sv = np.linalg.svd(x.T @ x, compute_uv=False) ** 0.5
+    if sv[0] <= 1e-12 * float(np.abs(points).max()):
         raise InputError(f"all {len(points)} points lie at one place: no surface to fit", file=path,
                          hint="check the file and --roi")
     if sv[1] <= 1e-9 * sv[0]:

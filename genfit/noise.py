@@ -87,14 +87,14 @@ def scales(points: np.ndarray, rng: np.random.Generator, m: int = 2000, blocks=N
     else:
         pool, q = points, points[rng.choice(n, size=min(m, n), replace=False)]
     from scipy.spatial import cKDTree
-    k_max = max(k for k in BASE_K if k < len(pool)) if len(pool) > BASE_K[0] else 0
-    if not k_max:
+    ks = [k for k in BASE_K if k < len(pool)]
+    if not ks:
         return
-    _, idx = cKDTree(pool, balanced_tree=False, compact_nodes=False).query(q, k=k_max)  # one query for the three
-    for k in BASE_K:
-        if len(pool) <= k:
-            return
+    _, idx = cKDTree(pool, balanced_tree=False, compact_nodes=False).query(q, k=ks[-1])  # one query for the three
+    for k in ks:
         yield _scale(pool, q, k, k, idx)
+    if len(ks) < len(BASE_K):
+        return
     factor = 2
     while n // factor >= MIN_POOL:
         if len(pool) < n and len(pool) // factor >= BLOCK_NEIGHBOURS:
@@ -128,13 +128,15 @@ def noise_scale(points: np.ndarray, rng: np.random.Generator, m: int = 2000, blo
 def estimate_noise(points: np.ndarray, rng: np.random.Generator, m: int = 2000, blocks=None) -> float:
     """Noise level (m) along the surface normal: see the module's docstring. 0 when the cloud has
     too few points for any scale."""
-    s = noise_scale(points, rng, m, blocks)
-    return 0.0 if s is None else _floored(s.thickness, points)
+    return noise_of(noise_scale(points, rng, m, blocks), points)
 
 
-def _floored(eps: float, points: np.ndarray) -> float:
+def noise_of(scale: Scale | None, points: np.ndarray) -> float:
+    """The noise level a scale of `points` reads (noise_scale), floored; 0 for no scale."""
+    if scale is None:
+        return 0.0
     lo, hi = bbox(points)
-    return max(eps, FLOOR * float(np.linalg.norm(hi - lo)))
+    return max(scale.thickness, FLOOR * float(np.linalg.norm(hi - lo)))
 
 
 def _blocks(points: np.ndarray, rng: np.random.Generator, m: int, seeds: int = 100,

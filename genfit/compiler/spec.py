@@ -2,10 +2,9 @@
 evaluated (constants and scan.* only), command-line settings checked against them."""
 from __future__ import annotations
 
-from dataclasses import replace
-
 import difflib
 import math
+from dataclasses import replace
 
 import numpy as np
 

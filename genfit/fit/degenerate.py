@@ -146,8 +146,11 @@ def _holds_more(points, band, tol: float, n_inliers: int) -> bool:
     return bool(band.sum() >= max(LARGER * n_inliers, 2 * chance + 5 * np.sqrt(chance)))
 
 
-def _ransac_plane(x: np.ndarray, threshold: float, rng, draws: int = 200):
-    """(centroid, normal) of the plane through 3 of the points that most of them lie near."""
+def ransac_plane(x: np.ndarray, threshold: float, rng, normals: np.ndarray | None = None, cos: float = 0.9,
+                 draws: int = 200):
+    """(point, unit normal) of the best of `draws` planes through 3 of the points: the one most of
+    them lie within `threshold` of (and, given their normals (m, 3), agree with to `cos`); None
+    when no draw gives a plane."""
     i = rng.integers(len(x), size=(draws, 3))
     n = np.cross(x[i[:, 1]] - x[i[:, 0]], x[i[:, 2]] - x[i[:, 0]])
     ok = np.linalg.norm(n, axis=1) > 1e-12
@@ -155,11 +158,12 @@ def _ransac_plane(x: np.ndarray, threshold: float, rng, draws: int = 200):
     if not len(n):
         return None
     p0 = x[i[ok, 0]]
-    few = x[rng.choice(len(x), size=min(len(x), 2000), replace=False)]
-    count = (np.abs(few @ n.T - np.einsum("ij,ij->i", p0, n)) < threshold).sum(0)
-    b = int(np.argmax(count))
-    near = np.abs((x - p0[b]) @ n[b]) < threshold
-    return _lsq_plane(x[near]) if near.sum() >= 3 else None
+    few = rng.choice(len(x), size=min(len(x), 2000), replace=False)
+    hit = np.abs(x[few] @ n.T - np.einsum("ij,ij->i", p0, n)) < threshold
+    if normals is not None:
+        hit &= np.abs(normals[few] @ n.T) > cos
+    b = int(np.argmax(hit.sum(0)))
+    return p0[b], n[b]
 
 
 def plane_pieces(points: np.ndarray, inliers: np.ndarray, threshold: float, rng=None, most: int = 3,
@@ -183,11 +187,14 @@ def plane_pieces(points: np.ndarray, inliers: np.ndarray, threshold: float, rng=
     for _ in range(most):
         if left.sum() < 10:
             break
-        plane = _ransac_plane(points[left], threshold, rng)
+        x = points[left]
+        plane = ransac_plane(x, threshold, rng)
         if plane is None:
             break
-        c, n = plane
-        x = points[left]
+        near = np.abs((x - plane[0]) @ plane[1]) < threshold
+        if near.sum() < 3:
+            break
+        c, n = _lsq_plane(x[near])
         r = _dist(x, c, n)
         if (r < threshold).sum() < (SHARE / most if not found else 0.1) * n_in:
             break  # too little of the inliers on it for `most` planes to hold SHARE (a column's strip)

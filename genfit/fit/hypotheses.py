@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from genfit.fit.degenerate import plane_piece
+from genfit.fit.degenerate import plane_piece, plane_pieces, ransac_plane
 
 SAMPLE = 10_000      # points the hypotheses are drawn and scored on
 DRAWS = 8000         # minimal samples per search
@@ -103,24 +103,19 @@ PLANE_SHARE = 0.03   # a plane holding this share of the sample is a large one (
 MAX_PLANES = 10
 
 
-def _on_large_planes(sample: np.ndarray, normals: np.ndarray, tol: float, rng, draws: int = 300) -> np.ndarray:
+def _on_large_planes(sample: np.ndarray, normals: np.ndarray, tol: float, rng) -> np.ndarray:
     """Bool over the sample: on one of up to MAX_PLANES planes that each hold PLANE_SHARE of it
-    (RANSAC: three points, inliers within tol whose normals agree)."""
+    (fit.degenerate.ransac_plane: inliers within tol whose normals agree)."""
     on = np.zeros(len(sample), bool)
     for _ in range(MAX_PLANES):
         left = np.flatnonzero(~on)
         if len(left) < 3:
             break
-        i = left[rng.integers(len(left), size=(draws, 3))]
-        n = np.cross(sample[i[:, 1]] - sample[i[:, 0]], sample[i[:, 2]] - sample[i[:, 0]])
-        norm = np.linalg.norm(n, axis=1)
-        keep = norm > 1e-12
-        n, p0 = n[keep] / norm[keep, None], sample[i[keep, 0]]
-        few = left[rng.choice(len(left), size=min(len(left), 2000), replace=False)]
-        hit = (np.abs(sample[few] @ n.T - np.einsum("ij,ij->i", p0, n)) < tol) & \
-            (np.abs(normals[few] @ n.T) > NORMAL_COS)
-        b = int(np.argmax(hit.sum(0)))
-        band = (np.abs((sample - p0[b]) @ n[b]) < tol) & (np.abs(normals @ n[b]) > NORMAL_COS) & ~on
+        plane = ransac_plane(sample[left], tol, rng, normals[left], NORMAL_COS, draws=300)
+        if plane is None:
+            break
+        c, n = plane
+        band = (np.abs((sample - c) @ n) < tol) & (np.abs(normals @ n) > NORMAL_COS) & ~on
         if band.sum() < PLANE_SHARE * len(sample):
             break
         on |= band
@@ -278,12 +273,11 @@ def model_normals(problem, theta, pts: np.ndarray, h: float) -> np.ndarray:
     return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
 
 
-def agreement(problem, theta, points: np.ndarray, threshold: float, neighbours: int, rng,
+def agreement(problem, theta, points: np.ndarray, inliers: np.ndarray, threshold: float, neighbours: int, rng,
               most: int = 2000) -> float:
-    """Share of the candidate's inliers among `points` (within threshold; at most `most` of them)
-    whose data normal lies within ~37 deg of the model's surface normal there. 1 when it has none."""
-    from genfit.fit.objective import sqdistances
-    near = points[sqdistances(problem, theta, points) < threshold * threshold]
+    """Share of the candidate's inliers (bool over `points`; at most `most` of them) whose data
+    normal lies within ~37 deg of the model's surface normal there. 1 when it has none."""
+    near = points[inliers]
     if len(near) < 3:
         return 1.0
     if len(near) > most:
@@ -304,31 +298,32 @@ def flat(normals: np.ndarray) -> bool:
     return bool(np.linalg.eigvalsh(normals.T @ normals / len(normals))[-1] > FLAT)
 
 
-def stands_out(problem, theta, points: np.ndarray, threshold: float) -> bool:
+def stands_out(problem, theta, points: np.ndarray, threshold: float, d2: np.ndarray | None = None) -> bool:
     """Whether the candidate's inliers among `points` exceed 2 b + 5 sqrt(b), b its background:
     the points 1 to 4 inlier distances from its surface, / 3 (fit.auto.AUTO_RULE's background).
-    A surface crossed at a shallow angle fills the background band as densely as the inlier band."""
+    A surface crossed at a shallow angle fills the background band as densely as the inlier band.
+    d2: the points' squared distances to it, where known."""
     from genfit.fit.objective import sqdistances
-    d2 = sqdistances(problem, theta, points)
+    d2 = sqdistances(problem, theta, points) if d2 is None else d2
     n_in = int(np.count_nonzero(d2 < threshold * threshold))
     b = np.count_nonzero((d2 >= threshold * threshold) & (d2 < 16 * threshold * threshold)) / 3
     return n_in >= max(MIN_SUPPORT, 2 * b + 5 * np.sqrt(b))
 
 
-def self_check(problem, thetas, values, points: np.ndarray, threshold: float, eps: float, neighbours: int, rng):
+def self_check(problem, thetas, values, points: np.ndarray, threshold: float, neighbours: int):
     """(index of the winner, its normal agreement, why it is doubtful or None) among polished
     candidates, by AGREE_RULE."""
-    from genfit.fit.degenerate import plane_pieces
     from genfit.fit.objective import sqdistances
     whys = []  # (share, why it fails, whether that makes a winner doubtful)
     rng = np.random.default_rng(0)  # the checks' own draws: judging candidates must not move the search's stream
     for t in thetas:
         d2 = sqdistances(problem, t, points)
         inl = d2 < threshold * threshold
-        share = agreement(problem, t, points, threshold, neighbours, rng)
+        share = agreement(problem, t, points, inl, threshold, neighbours, rng)
         central = float(np.mean(d2[inl] < (threshold / 3) ** 2)) if inl.any() else 0.0
         hard = [f"its normals agree with the data's at {share:.0%} of its inliers" if share < AGREE else None,
-                "it does not stand out of the points around it" if not stands_out(problem, t, points, threshold) else None,
+                "it does not stand out of the points around it" if not stands_out(problem, t, points, threshold, d2)
+                else None,
                 "its inliers lie on planes of the scan" if plane_pieces(points, inl, threshold, rng) is not None else None]
         hard = [h for h in hard if h]
         soft = f"only {central:.0%} of its inliers lie within a third of the inlier distance" if central < CENTRAL else None

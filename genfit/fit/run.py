@@ -164,9 +164,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     cands = distinct(pop, en, lo, hi, cfg.candidates)
     sources = ["parameter box (differential evolution)"] * len(cands)
     check = hypotheses and curved_kind(problem) is not None
-    if check:  # normals at the scale the noise is read at (a LiDAR ring's 16 points are a ribbon)
-        scale = noise_scale(points, rng)
-        neighbours = scale.neighbours if scale is not None else 16
+    if check:  # normals at the noise's scale of the points searched (planes taken out change it)
+        neighbours = _neighbours(noise_scale(points, rng))
         for reg in regions(problem, points, eps, rng, neighbours):
             local = fit_one(problem, reg.points, eps, replace(cfg, candidates=1, progress=None), rng,
                             bounds=region_bounds(problem, reg), hypotheses=False)
@@ -206,8 +205,8 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
     with ThreadPoolExecutor(max_workers=POLISH_THREADS) as ex:
         done = list(ex.map(candidate, cands))
     values = [v for _, v in done]
-    k, agree, doubtful = (self_check(problem, [t for t, _ in done], values, psub, INLIER_SIGMAS * sigma_f, eps,
-                                     neighbours, rng) if check else (int(np.argmin(values)), None, None))
+    k, agree, doubtful = (self_check(problem, [t for t, _ in done], values, psub, INLIER_SIGMAS * sigma_f, neighbours)
+                          if check else (int(np.argmin(values)), None, None))
     best, source = done[k][0], sources[k]
     best = final_polish(problem, obj, moves, best, points, psub, grid, sigma_f, rho_all, lo, hi, integ, history)
     best_v = at_noise(best)
@@ -219,6 +218,11 @@ def fit_one(problem: FitProblem, points: np.ndarray, eps: float, cfg: FitConfig,
             "search_s": t1 - t0, "polish_s": t2 - t1, "history": history, "source": source,
             **({"normal_agreement": agree} if agree is not None else {}),
             **({"doubtful": doubtful} if doubtful else {})}
+
+
+def _neighbours(scale) -> int:
+    """Normals are taken at the scale the noise is read at: a LiDAR ring's 16 points are a ribbon."""
+    return scale.neighbours if scale is not None else 16
 
 
 def _found_nothing(problem: FitProblem, cands: list[np.ndarray], sub: np.ndarray, sigma: float) -> bool:
@@ -402,12 +406,12 @@ def fit(problem: FitProblem, cloud: Cloud, cfg: FitConfig) -> FitResult:
     doubts = [f"{inst.id}: no candidate passed the self-check (settings.sources.check); this one is the best by the "
               f"objective, but {run['doubtful']}: it may be an accidental fit through other surfaces (narrow --bound "
               f"or --roi to the object)" for inst, run in zip(instances, runs) if run.get("doubtful")]
-    whole = points if len(points) <= 200_000 else points[rng.choice(len(points), 200_000, replace=False)]
+    after = [(inst, run) for inst, run in zip(instances, runs) if run.get("after_planes") and not run.get("doubtful")]
+    whole = points if len(points) <= 200_000 or not after else points[rng.choice(len(points), 200_000, replace=False)]
     doubts += [f"{inst.id}: on the whole scan it does not stand out of the points around it (2 b + 5 sqrt(b), b the "
                f"points 1 to 4 inlier distances from it, / 3): it was found once planes had been taken out "
                f"(settings.planes_taken_out), and may be made of what they left (narrow --bound or --roi to the object)"
-               for inst, run in zip(instances, runs) if run.get("after_planes") and not run.get("doubtful")
-               and not stands_out(problem, run["theta"], whole, INLIER_SIGMAS * run["sigma"])]
+               for inst, run in after if not stands_out(problem, run["theta"], whole, INLIER_SIGMAS * run["sigma"])]
     result = FitResult(model={}, cloud=cloud.info(), objective=objective, instances=instances, timing=timing,
                      settings={"seed": cfg.seed, "instances": cfg.instances, "subsample": cfg.subsample,
                                "grid_culling": pool.describe(),
